@@ -3,14 +3,17 @@
 //! Three GVFs (front safety, rear safety, speed) each take one normalised f32
 //! vector per step: in the spirit of the paper's TORCS inputs (range, change in
 //! range, previous change, ego speed, last action) plus range minus box length,
-//! presence flag, ego acceleration, box length and inverse time-to-contact.
+//! presence flag, ego acceleration, box length, inverse time-to-contact, whether the box is
+//! occupied now (1 − the cumulant of this step) and the range in box lengths (a speed-free
+//! headway that keeps its resolution at short range, where the stopping decisions are made).
 //!
 //! Conventions (all schemas):
 //! * normalised = clamp((raw − offset) / scale, −[`FEATURE_CLIP`], [`FEATURE_CLIP`]);
 //!   a non-finite raw value normalises to 0.
 //! * Missing object: range = [`MISSING_RANGE_M`] (sentinel "far away"), range rates,
 //!   previous range rate and inverse TTC = 0, gap-minus-box = sentinel − box length,
-//!   presence flag = 0.
+//!   range-over-box = sentinel / box length, presence flag = 0. The box-occupied flag comes
+//!   from the point count, not the track, so it is set even without a track.
 //! * The action (the commanded/applied target speed, m/s) is exactly one column,
 //!   `schema.action_index`; nothing else depends on it, so a controller sweeps
 //!   candidate actions by overwriting that column only ([`Features::set_action`]).
@@ -94,16 +97,16 @@ impl FeatureSchema {
 }
 
 /// Number of front-GVF features.
-pub const NF: usize = 11;
+pub const NF: usize = 13;
 /// Number of rear-GVF features.
-pub const NR: usize = 12;
+pub const NR: usize = 14;
 /// Number of speed-GVF features.
 pub const NS: usize = 4;
 
-/// Front safety GVF inputs (version 1).
+/// Front safety GVF inputs (version 2: v1 plus `front_box_occupied`, `front_range_over_box`).
 pub const FRONT_SCHEMA: FeatureSchema = FeatureSchema {
     id: "front",
-    version: 1,
+    version: 2,
     names: &[
         "front_range_m",
         "front_range_rate_mps",
@@ -114,23 +117,25 @@ pub const FRONT_SCHEMA: FeatureSchema = FeatureSchema {
         "front_box_length_m",
         "front_present",
         "front_inv_ttc_1ps",
+        "front_box_occupied",
+        "front_range_over_box",
         "prev_action_mps",
         "action_mps",
     ],
     units: &[
-        "m", "m/s", "m/s", "m/s", "m/s^2", "m", "m", "1", "1/s", "m/s", "m/s",
+        "m", "m/s", "m/s", "m/s", "m/s^2", "m", "m", "1", "1/s", "1", "1", "m/s", "m/s",
     ],
     scale: &[
-        100.0, 20.0, 20.0, 40.0, 5.0, 100.0, 100.0, 1.0, 1.0, 40.0, 40.0,
+        100.0, 20.0, 20.0, 40.0, 5.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0, 40.0, 40.0,
     ],
     offset: &[0.0; NF],
-    action_index: 10,
+    action_index: 12,
 };
 
-/// Rear safety GVF inputs (version 1).
+/// Rear safety GVF inputs (version 2: v1 plus `rear_box_occupied`, `rear_range_over_box`).
 pub const REAR_SCHEMA: FeatureSchema = FeatureSchema {
     id: "rear",
-    version: 1,
+    version: 2,
     names: &[
         "rear_range_m",
         "rear_range_rate_mps",
@@ -142,17 +147,19 @@ pub const REAR_SCHEMA: FeatureSchema = FeatureSchema {
         "rear_box_length_m",
         "rear_present",
         "rear_inv_ttc_1ps",
+        "rear_box_occupied",
+        "rear_range_over_box",
         "prev_action_mps",
         "action_mps",
     ],
     units: &[
-        "m", "m/s", "m/s", "m/s", "m/s", "m/s^2", "m", "m", "1", "1/s", "m/s", "m/s",
+        "m", "m/s", "m/s", "m/s", "m/s", "m/s^2", "m", "m", "1", "1/s", "1", "1", "m/s", "m/s",
     ],
     scale: &[
-        100.0, 20.0, 20.0, 40.0, 40.0, 5.0, 100.0, 100.0, 1.0, 1.0, 40.0, 40.0,
+        100.0, 20.0, 20.0, 40.0, 40.0, 5.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0, 40.0, 40.0,
     ],
     offset: &[0.0; NR],
-    action_index: 11,
+    action_index: 13,
 };
 
 /// Speed GVF inputs (version 1).
@@ -218,6 +225,7 @@ struct Side {
     gap_minus_box_m: f32,
     present: f32,
     inv_ttc_1ps: f32,
+    range_over_box: f32,
 }
 
 fn side(range_m: Option<f32>, rate_mps: f32, box_len_m: f32) -> Side {
@@ -230,6 +238,7 @@ fn side(range_m: Option<f32>, rate_mps: f32, box_len_m: f32) -> Side {
                 gap_minus_box_m: r - box_len_m,
                 present: 1.0,
                 inv_ttc_1ps: -rate_mps / r.max(INV_TTC_MIN_RANGE_M),
+                range_over_box: r / box_len_m,
             }
         }
         _ => Side {
@@ -238,7 +247,17 @@ fn side(range_m: Option<f32>, rate_mps: f32, box_len_m: f32) -> Side {
             gap_minus_box_m: MISSING_RANGE_M - box_len_m,
             present: 0.0,
             inv_ttc_1ps: 0.0,
+            range_over_box: MISSING_RANGE_M / box_len_m,
         },
+    }
+}
+
+/// The box-occupied flag: 1 when the box holds more than β points (cumulant 0), else 0.
+fn occupied(safe: bool) -> f32 {
+    if safe {
+        0.0
+    } else {
+        1.0
     }
 }
 
@@ -299,6 +318,8 @@ impl FeatureBuilder {
             p.front_box_length_m,
             f.present,
             f.inv_ttc_1ps,
+            occupied(p.front_safe),
+            f.range_over_box,
             prev_action,
             action_mps,
         ];
@@ -313,6 +334,8 @@ impl FeatureBuilder {
             p.rear_box_length_m,
             r.present,
             r.inv_ttc_1ps,
+            occupied(p.rear_safe),
+            r.range_over_box,
             prev_action,
             action_mps,
         ];
@@ -341,6 +364,8 @@ mod tests {
             front_range_rate_mps: -5.0,
             front_box_length_m: 64.0,
             rear_box_length_m: 4.0,
+            front_safe: false,
+            rear_safe: true,
             ..Default::default()
         }
     }
@@ -366,6 +391,8 @@ mod tests {
                 0.64,
                 1.0,
                 5.0 / 30.0,
+                1.0,
+                30.0 / 64.0,
                 0.55,
                 0.55
             ]
@@ -412,6 +439,13 @@ mod tests {
         );
         assert_eq!(raw(&REAR_SCHEMA, &f.rear, "rear_range_m"), MISSING_RANGE_M);
         assert_eq!(raw(&REAR_SCHEMA, &f.rear, "rear_inv_ttc_1ps"), 0.0);
+        assert_eq!(
+            raw(&FRONT_SCHEMA, &f.front, "front_range_over_box"),
+            FEATURE_CLIP
+        );
+        // The occupied flag follows the point count, with or without a track.
+        assert_eq!(raw(&FRONT_SCHEMA, &f.front, "front_box_occupied"), 1.0);
+        assert_eq!(raw(&REAR_SCHEMA, &f.rear, "rear_box_occupied"), 1.0);
     }
 
     #[test]

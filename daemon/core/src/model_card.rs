@@ -314,7 +314,7 @@ mod tests {
         c.feature_schema.scale[5] = 99.0;
         assert_eq!(c.check_schema(&FRONT_SCHEMA).unwrap_err().field, "scale[5]");
         let mut c = card();
-        c.feature_schema.version = 2;
+        c.feature_schema.version += 1;
         assert_eq!(c.check_schema(&FRONT_SCHEMA).unwrap_err().field, "version");
         let mut c = card();
         c.feature_schema.offset.push(0.0);

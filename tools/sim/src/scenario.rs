@@ -321,6 +321,14 @@ impl ScenarioParams {
             DriverType::Tailgating,
             DriverType::Inattentive,
         ][rng.random_range(0..4)];
+        // Half the stopped-obstacle episodes start slow and near the obstacle, the ego's
+        // commanded speed at its speed: the creeping and stopping states a controller ends
+        // in, which fast starts reach only after a collision.
+        if base == ScenarioKind::EmergencyStop && rng.random::<f64>() < 0.5 {
+            p.ego_speed_mps = rng.random_range(0.0..10.0);
+            p.ego_target_mps = p.ego_speed_mps;
+            p.lead_gap_m = rng.random_range(2.0..40.0);
+        }
         p
     }
 }
