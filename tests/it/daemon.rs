@@ -66,8 +66,7 @@ fn write_model(
 
 /// The three model cards to use: shipped, or hand-built into `dir`.
 fn model_cards(dir: &Path) -> ([PathBuf; 3], &'static str) {
-    let shipped =
-        ["front", "rear", "speed"].map(|n| workspace_root().join(format!("models/{n}.card.json")));
+    let shipped = Cumulant::ALL.map(|c| workspace_root().join("models").join(c.card_file_name()));
     if shipped.iter().all(|p| p.exists()) {
         return (shipped, "shipped models");
     }

@@ -1,6 +1,8 @@
-//! The experiments on a reduced grid (`gvf-tools experiments --reduced`): the
-//! daemon's GVF rule-based controller and the ACC/CA baseline must not
-//! collide on any control case; the run writes its CSV, Markdown and plots.
+//! The experiments on a reduced grid (`gvf-tools experiments --reduced`: the paper's two
+//! scenarios and follow-and-stop at 50 and 110 km/h with the lead braking at 4.5 and 9 m/s²,
+//! attentive rear drivers) on the shipped models: the daemon's GVF rule-based controller and
+//! the ACC/CA baseline must not collide on any control case; the run writes its CSV, Markdown
+//! and plots.
 
 use std::process::Command;
 use std::time::Duration;
@@ -29,7 +31,6 @@ fn read_csv(path: &std::path::Path) -> Vec<std::collections::HashMap<String, Str
 }
 
 #[test]
-#[ignore = "known failure (issue 7): gvf-rule-target still collides on emergency-stop seed 1 after the radar single-detection fix and retrained models (measured 2026-12-13 11:38)"]
 fn reduced_grid_has_no_collisions_for_gvf_rule_and_acc_ca() {
     let root = workspace_root();
     let out = std::env::temp_dir().join(format!("gvf-exp-it-{}", std::process::id()));

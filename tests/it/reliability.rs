@@ -109,11 +109,11 @@ fn export_model(
 /// when all three exist, else freshly exported ones.
 fn model_cards(dir: &Path) -> [PathBuf; 3] {
     std::fs::create_dir_all(dir).unwrap();
-    let names = ["front", "rear", "speed"];
-    let shipped = names.map(|n| workspace_root().join(format!("models/{n}.card.json")));
+    let shipped = Cumulant::ALL.map(|c| workspace_root().join("models").join(c.card_file_name()));
     if shipped.iter().all(|p| p.exists()) {
-        return names.map(|n| {
-            let card_src = workspace_root().join(format!("models/{n}.card.json"));
+        return Cumulant::ALL.map(|c| {
+            let n = c.as_str();
+            let card_src = workspace_root().join("models").join(c.card_file_name());
             let card: ModelCard =
                 serde_json::from_str(&std::fs::read_to_string(&card_src).unwrap()).unwrap();
             let onnx_src = workspace_root().join("models").join(&card.onnx_file);

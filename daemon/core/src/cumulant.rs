@@ -54,6 +54,24 @@ impl Cumulant {
             Self::Speed => "speed",
         }
     }
+
+    /// File stem of the shipped model (`front_safety`, `rear_safety`, `speed`): the model is
+    /// `models/STEM.onnx` with its card `models/STEM.card.json`.
+    pub fn model_stem(&self) -> &'static str {
+        match self {
+            Self::Front => "front_safety",
+            Self::Rear => "rear_safety",
+            Self::Speed => "speed",
+        }
+    }
+
+    /// File name of the shipped model's card, `STEM.card.json`.
+    pub fn card_file_name(&self) -> String {
+        format!("{}.card.json", self.model_stem())
+    }
+
+    /// The three cumulants in the order front, rear, speed.
+    pub const ALL: [Cumulant; 3] = [Cumulant::Front, Cumulant::Rear, Cumulant::Speed];
 }
 
 #[cfg(test)]

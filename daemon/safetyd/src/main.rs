@@ -69,12 +69,19 @@ fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
     Ok(stop)
 }
 
+/// Writes `text` and a newline to stdout. A closed stdout (`gvf-safetyd demo | head`) is not an
+/// error of the run: the write fails quietly instead of panicking like `println!`.
+fn say(text: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout().lock(), "{text}");
+}
+
 fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
     if config.telemetry.print_table {
-        println!("{}", telemetry.table());
+        say(&telemetry.table());
     }
     if let Some(r) = report {
-        println!(
+        say(&format!(
             "ticks {}  deadline misses {}  received {}  malformed {}  unknown channel {}  unknown sensor {}  stale {}  future {}  dropped {}  kernel-dropped datagrams {}  fail-safe entries {}",
             r.ticks.ticks,
             r.deadline_misses,
@@ -87,7 +94,7 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
             r.input.dropped + r.ticks.latch_dropped,
             r.input.kernel_dropped,
             r.ticks.fail_safe_entries
-        );
+        ));
     }
     let dir = &config.telemetry.histogram_dir;
     if !dir.as_os_str().is_empty() {
@@ -103,7 +110,7 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
 fn run(cli: Cli) -> Result<(), DaemonError> {
     match cli.command {
         Command::PrintConfig => {
-            print!("{}", Config::default().to_toml());
+            say(Config::default().to_toml().trim_end());
             Ok(())
         }
         Command::Run { config } => {
@@ -155,14 +162,14 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             let cfg = &p.config.config;
             let mut telemetry = Telemetry::new();
             let summaries = gvf_safetyd::demo::run_demo(cfg, p.models, seed, &mut telemetry)?;
-            println!(
+            say(&format!(
                 "gvf-safetyd demo: closed loop against gvf_sim in-process, shipped models, {} Hz",
                 cfg.tick.rate_hz
-            );
+            ));
             for s in &summaries {
-                println!("{s}");
+                say(&s.to_string());
             }
-            println!();
+            say("");
             finish(cfg, &telemetry, None);
             if summaries.iter().any(|s| s.collision.is_some()) {
                 return Err(DaemonError::Runtime(

@@ -37,7 +37,7 @@ pub struct ModelSet {
 /// and cost as trained ones; their predictions are meaningless, which timing does not care
 /// about).
 pub fn model_set(root: &Path, work: &Path) -> Result<ModelSet> {
-    let shipped = ["front", "rear", "speed"].map(|n| root.join(format!("models/{n}.card.json")));
+    let shipped = Cumulant::ALL.map(|c| root.join("models").join(c.card_file_name()));
     if shipped.iter().all(|p| p.is_file()) {
         return Ok(ModelSet {
             cards: shipped,

@@ -61,11 +61,7 @@ impl Row {
 }
 
 fn model_name(c: Cumulant) -> &'static str {
-    match c {
-        Cumulant::Front => "front_safety",
-        Cumulant::Rear => "rear_safety",
-        Cumulant::Speed => "speed",
-    }
+    c.model_stem()
 }
 
 /// The longest alarm lead a perfect predictor can give at threshold `beta`, seconds at

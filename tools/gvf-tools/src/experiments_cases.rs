@@ -88,7 +88,7 @@ pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
         });
     }
     let (speeds, decels, drivers): (&[f64], &[f64], &[&str]) = if reduced {
-        (&[50.0, 110.0], &[9.0], &["slow"])
+        (&[50.0, 110.0], &[4.5, 9.0], &["attentive"])
     } else {
         (&GRID_SPEEDS_KMH, &GRID_DECELS_MPS2, &REAR_DRIVERS)
     };
@@ -135,13 +135,15 @@ pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
         });
     }
     if !reduced {
+        // Long drives, so that "≤ 1 false warning per hour" rests on hours, not minutes:
+        // 9 × 10 min per scenario at 3 seeds (3 h in all, less where a collision ends one).
         let long_seeds: Vec<u64> = (1..=seeds.max(1) * 3).collect();
         for scenario in ["stop-and-go", "random"] {
             out.push(Case {
                 id: format!("{scenario}-drive"),
                 group: CaseGroup::FalseWarning,
                 scenario,
-                params: vec![kv("duration_s", 120.0)],
+                params: vec![kv("duration_s", 600.0)],
                 seeds: long_seeds.clone(),
                 ego_kmh: f64::NAN,
                 lead_decel_mps2: f64::NAN,

@@ -118,9 +118,21 @@ impl OrtPredictor {
     /// Load `front_safety.card.json`, `rear_safety.card.json`, `speed.card.json` from `dir`.
     pub fn load(env: &Environment, dir: &Path) -> Result<Self> {
         Ok(Self {
-            front: BatchedModel::load(env, &dir.join("front_safety.card.json"), Cumulant::Front)?,
-            rear: BatchedModel::load(env, &dir.join("rear_safety.card.json"), Cumulant::Rear)?,
-            speed: BatchedModel::load(env, &dir.join("speed.card.json"), Cumulant::Speed)?,
+            front: BatchedModel::load(
+                env,
+                &dir.join(Cumulant::Front.card_file_name()),
+                Cumulant::Front,
+            )?,
+            rear: BatchedModel::load(
+                env,
+                &dir.join(Cumulant::Rear.card_file_name()),
+                Cumulant::Rear,
+            )?,
+            speed: BatchedModel::load(
+                env,
+                &dir.join(Cumulant::Speed.card_file_name()),
+                Cumulant::Speed,
+            )?,
             features: Features::default(),
             calls: 0,
         })
