@@ -1253,7 +1253,9 @@ fn flood_recorded_run() {
 }
 
 /// The soak (issue 9): `GVF_SOAK_SECONDS` (default 3600) at 20 Hz with `gvf-tools sim
-/// --closed-loop` (scenario `GVF_SOAK_SCENARIO`, default `random`). Run by `scripts/soak.sh`
+/// --closed-loop` (scenario `GVF_SOAK_SCENARIO`, default `random`), one episode after another
+/// (seeds 1, 2, …; an episode ends at a collision or its time limit, and the next simulator
+/// process starts at once, as a restarted publisher) until the time is up. Run by `scripts/soak.sh`
 /// inside a private namespace; prints RSS over time, schedule drift against the wall clock,
 /// tick gaps, deadline misses and the daemon's histograms (kept in `GVF_SOAK_OUT` if set).
 #[test]
@@ -1279,32 +1281,43 @@ fn soak_recorded_run() {
     // The simulator in closed loop, or (GVF_SOAK_FEED=python) the open-loop Python feed.
     let python_feed = std::env::var("GVF_SOAK_FEED").is_ok_and(|v| v == "python");
     let peer = python_feed.then(PythonPeer::new);
-    let mut sim = match &peer {
-        Some(peer) => {
-            let mut c = python_command(&peer.pythonpath, &peer_script("adversary.py"));
-            c.args(["run", "--duration", &secs.to_string()]);
-            c
-        }
-        None => {
-            let mut c = Command::new(tools_bin());
-            c.args([
-                "sim",
-                "--scenario",
-                &scenario,
-                "--seed",
-                "1",
-                "--duration",
-                &secs.to_string(),
-                "--closed-loop",
-            ]);
-            c
-        }
-    };
-    sim.stdout(Stdio::piped()).stderr(Stdio::piped());
-    let mut sim = ChildGuard::spawn(sim);
-    let sim_out = sim.take_stdout_reader();
-    let sim_err = sim.take_stderr_reader();
     let wall0 = Instant::now();
+    let spawn_feed = |seed: u64, remaining_s: u64| {
+        let mut c = match &peer {
+            Some(peer) => {
+                let mut c = python_command(&peer.pythonpath, &peer_script("adversary.py"));
+                c.args(["run", "--duration", &remaining_s.to_string()]);
+                c
+            }
+            None => {
+                let mut c = Command::new(tools_bin());
+                c.args([
+                    "sim",
+                    "--scenario",
+                    &scenario,
+                    "--seed",
+                    &seed.to_string(),
+                    "--duration",
+                    &remaining_s.to_string(),
+                    "--closed-loop",
+                ]);
+                c
+            }
+        };
+        c.stdout(Stdio::piped()).stderr(Stdio::piped());
+        let mut sim = ChildGuard::spawn(c);
+        let out = sim.take_stdout_reader();
+        let err = sim.take_stderr_reader();
+        (sim, out, err)
+    };
+    let text = |h: Option<std::thread::JoinHandle<Vec<u8>>>| {
+        h.map(|h| String::from_utf8_lossy(&h.join().unwrap_or_default()).into_owned())
+            .unwrap_or_default()
+    };
+    let mut seed = 1u64;
+    let (mut sim, mut sim_out, mut sim_err) = spawn_feed(seed, secs);
+    // One line per finished episode: the simulator's summary.
+    let mut episodes: Vec<String> = Vec::new();
     let mut first: Option<(i64, i64, Instant)> = None; // (tick, utime, wall) of the first tick seen
     let mut last_tick: Option<(i64, i64, Instant)> = None;
     let (mut ticks_seen, mut gaps, mut fail_safe_ticks) = (0u64, 0i64, 0u64);
@@ -1338,7 +1351,15 @@ fn soak_recorded_run() {
         }
         assert!(d.running(), "gvf-safetyd died during the soak");
         if sim.wait_timeout(Duration::ZERO).is_some() {
-            break;
+            let (o, e) = (text(sim_out.take()), text(sim_err.take()));
+            assert!(!e.contains("panicked"), "simulator seed {seed}: {e}");
+            episodes.push(format!("seed {seed}: {}", o.trim()));
+            let elapsed = wall0.elapsed().as_secs();
+            if python_feed || elapsed + 1 >= secs {
+                break;
+            }
+            seed += 1;
+            (sim, sim_out, sim_err) = spawn_feed(seed, secs - elapsed);
         }
         assert!(
             wall0.elapsed() < Duration::from_secs(secs + 120),
@@ -1346,11 +1367,6 @@ fn soak_recorded_run() {
         );
     }
     let stopped = d.stop(libc::SIGTERM);
-    let text = |h: Option<std::thread::JoinHandle<Vec<u8>>>| {
-        h.map(|h| String::from_utf8_lossy(&h.join().unwrap_or_default()).into_owned())
-            .unwrap_or_default()
-    };
-    let (sim_stdout, sim_stderr) = (text(sim_out), text(sim_err));
     let (f, l) = (first.expect("ticks seen"), last_tick.unwrap());
     let grid_us = (l.1 - f.1) - (l.0 - f.0) * PERIOD_US;
     let wall_us = l.2.duration_since(f.2).as_micros() as i64;
@@ -1369,7 +1385,17 @@ fn soak_recorded_run() {
         format!("gvf-tools sim --scenario {scenario} --closed-loop")
     };
     println!("SOAK RESULT ({secs} s at 20 Hz, {feed})");
-    println!("  simulator: {}", sim_stdout.trim());
+    let collisions = episodes
+        .iter()
+        .filter(|e| !e.contains("collision: None"))
+        .count();
+    println!(
+        "  simulator: {} episodes ({collisions} ended by a collision)",
+        episodes.len()
+    );
+    for e in &episodes {
+        println!("    {e}");
+    }
     println!(
         "  ticks seen {ticks_seen}, gaps {gaps}, fail-safe ticks {fail_safe_ticks}; daemon ticks {} deadline misses {} fail-safe entries {}",
         stats.ticks, stats.deadline_misses, stats.fail_safe_entries
@@ -1392,10 +1418,6 @@ fn soak_recorded_run() {
         stopped.stop_ms, stopped.stdout
     );
     assert!(stopped.status.success(), "{}", stopped.stderr);
-    assert!(
-        sim_stderr.is_empty() || !sim_stderr.contains("panicked"),
-        "{sim_stderr}"
-    );
     assert_eq!(grid_us, 0, "ticks left the grid");
     // The wall times are taken when a 200 ms batch of bus messages is drained, so this
     // comparison resolves 200 ms at best; the grid check above is the exact one.
