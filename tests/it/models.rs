@@ -184,6 +184,36 @@ fn onnx_runtime_matches_candle_at_batch_1_and_21() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The daemon's `GvfModel` (input and output tensors bound once with an `IoBinding`, run
+/// through `RunWithBinding`) on the shipped models: one call after another with different
+/// features, each equal to the training framework's forward pass, so the bound input is seen
+/// fresh by every run and the bound output is rewritten by it.
+#[test]
+fn daemon_model_runs_see_each_new_input() {
+    let env = ort_env();
+    let dir = workspace_root().join("models");
+    let cards = cards_in(&dir).unwrap();
+    assert_eq!(cards.len(), 3, "three shipped cards");
+    for card_path in cards {
+        let card = read_card(&card_path).unwrap();
+        let schema = gvf_train::observe::schema_for(card.cumulant);
+        let mut model =
+            gvf_safetyd::model::GvfModel::load(&env, &card_path, card.cumulant, schema).unwrap();
+        let net = load_onnx(&dir.join(&card.onnx_file)).unwrap();
+        let f = schema.len();
+        let x = inputs(20, f, 77);
+        let want = net.predict(&x).unwrap();
+        let mut previous = [f32::NAN; GAMMAS.len()];
+        for (row, expect) in x.chunks(f).zip(want.chunks(GAMMAS.len())) {
+            let mut got = [0.0f32; GAMMAS.len()];
+            model.predict(row, &mut got).unwrap();
+            assert_close(&format!("{} GvfModel", card_path.display()), expect, &got);
+            assert_ne!(got, previous, "two inputs, one output");
+            previous = got;
+        }
+    }
+}
+
 #[test]
 fn tiny_td_training_in_the_simulator_lowers_the_monte_carlo_error() {
     gvf_train::single_threaded_candle();

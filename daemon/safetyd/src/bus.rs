@@ -1,5 +1,6 @@
-//! LCM I/O with the `lcm` crate. `Lcm` is not `Send`, so each thread creates its own instance:
-//! the receive thread ([`spawn_receiver`]) and the tick thread's publisher ([`LcmSink`]).
+//! LCM I/O. Each thread creates its own instance: the receive thread ([`spawn_receiver`]) an
+//! `lcm::Lcm` of the `lcm` crate, the tick thread's publisher ([`LcmSink`]) an
+//! [`LcmPublisher`] on liblcm's C API (publishing from the encode buffer without allocating).
 //!
 //! Receiving: every input channel is subscribed with [`RawBytes`], whose `decode_with_hash`
 //! takes the raw bytes (so nothing is dropped silently by the crate); decoding is ours. A last
@@ -21,6 +22,7 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use crate::clock::Clock;
 use crate::input::{ChannelClass, InputDecoder, InputMsg};
+use crate::lcm_publish::LcmPublisher;
 use crate::sink::OutputSink;
 use crate::stop::StopSignal;
 
@@ -68,24 +70,6 @@ impl lcm::Message for AnyMsg {
     }
     fn size(&self) -> usize {
         0
-    }
-}
-
-/// A borrowed encoded message to publish.
-struct RawOut<'a>(&'a [u8]);
-
-impl lcm::Message for RawOut<'_> {
-    fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
-        Ok(self.0.to_vec())
-    }
-    fn encode(&self, buffer: &mut dyn Write) -> std::io::Result<()> {
-        buffer.write_all(self.0)
-    }
-    fn decode(_buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Err(std::io::Error::other("RawOut is publish-only"))
-    }
-    fn size(&self) -> usize {
-        self.0.len()
     }
 }
 
@@ -270,19 +254,23 @@ pub fn spawn_receiver(
 
 /// Publishes on LCM (an instance owned by the publishing thread).
 pub struct LcmSink {
-    lcm: lcm::Lcm,
+    lcm: LcmPublisher,
 }
 
 impl LcmSink {
     /// Create a publishing instance on `LCM_DEFAULT_URL` (call on the publishing thread).
     pub fn new() -> Result<Self, BusError> {
-        Ok(Self { lcm: new_lcm()? })
+        let lcm = LcmPublisher::new().map_err(|reason| BusError::Create {
+            url: current_url(),
+            reason,
+        })?;
+        Ok(Self { lcm })
     }
 }
 
 impl OutputSink for LcmSink {
     fn publish(&mut self, _utime_us: i64, channel: &str, data: &[u8]) -> std::io::Result<()> {
-        self.lcm.publish(channel, &RawOut(data))
+        self.lcm.publish(channel, data)
     }
 }
 

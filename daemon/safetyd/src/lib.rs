@@ -16,6 +16,7 @@ pub mod demo;
 pub mod error;
 pub mod input;
 pub mod latch;
+pub mod lcm_publish;
 pub mod live;
 pub mod model;
 pub mod monitor;

@@ -1,6 +1,12 @@
 //! One GVF model: its card (checked against this build's feature schema and the ONNX file's
 //! sha256) and its ONNX Runtime session (one intra-op thread, sequential), with preallocated
 //! input and output buffers. One call predicts all horizons (`[1, F] → [1, H]`).
+//!
+//! The input and output tensors are created once and bound to the session with an ORT
+//! `IoBinding`; a prediction writes the features into the bound input, runs the binding through
+//! the C API's `RunWithBinding` and reads the bound output in place. The `ort` crate's `run`
+//! would create an input value, a name map and an output map on every call (heap allocations
+//! on the tick thread); this path leaves only ONNX Runtime's own per-run allocations.
 
 use std::path::{Path, PathBuf};
 
@@ -10,8 +16,9 @@ use gvf_core::{Cumulant, FeatureSchema};
 use ort::environment::Environment;
 use ort::memory::Allocator;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
-use ort::value::{Tensor, TensorRef};
+use ort::session::{IoBinding, NoSelectedOutputs, RunOptions, Session};
+use ort::value::Tensor;
+use ort::AsPointer;
 use sha2::{Digest, Sha256};
 
 /// A model that cannot be used (all of these stop the daemon with exit code 2 before any tick).
@@ -87,7 +94,13 @@ pub struct GvfModel {
     card: ModelCard,
     onnx_path: PathBuf,
     session: Session,
-    run_options: RunOptions<HasSelectedOutputs>,
+    run_options: RunOptions<NoSelectedOutputs>,
+    /// Bound to the session's input and output; owns references to both tensors below.
+    binding: IoBinding,
+    /// `[1, F]`, bound as the input.
+    input_tensor: Tensor<f32>,
+    /// `[1, H]`, bound as the output; ONNX Runtime writes the predictions into it.
+    output_tensor: Tensor<f32>,
     input: Vec<f32>,
     output: [f32; NUM_HORIZONS],
 }
@@ -238,20 +251,28 @@ impl GvfModel {
                 "inputs {inputs:?} / outputs {outputs:?}, expected [{INPUT_NAME:?}] / [{OUTPUT_NAME:?}]"
             )));
         }
-        let preallocated = Tensor::<f32>::new(&Allocator::default(), [1_usize, NUM_HORIZONS])
-            .map_err(|e| onnx_err(e.to_string()))?;
-        let run_options = RunOptions::new()
-            .map_err(|e| onnx_err(e.to_string()))?
-            .with_outputs(
-                OutputSelector::no_default()
-                    .with(OUTPUT_NAME)
-                    .preallocate(OUTPUT_NAME, preallocated),
-            );
+        let ort_err = |e: ort::Error| onnx_err(e.to_string());
+        let allocator = Allocator::default();
+        let input_tensor =
+            Tensor::<f32>::new(&allocator, [1_usize, schema.len()]).map_err(ort_err)?;
+        let mut output_tensor =
+            Tensor::<f32>::new(&allocator, [1_usize, NUM_HORIZONS]).map_err(ort_err)?;
+        let mut binding = session.create_binding().map_err(ort_err)?;
+        binding
+            .bind_input(INPUT_NAME, &input_tensor)
+            .map_err(ort_err)?;
+        binding
+            .bind_output(OUTPUT_NAME, &mut output_tensor)
+            .map_err(ort_err)?;
+        let run_options = RunOptions::new().map_err(ort_err)?;
         let mut model = Self {
             card,
             onnx_path: onnx_path.clone(),
             session,
             run_options,
+            binding,
+            input_tensor,
+            output_tensor,
             input: vec![0.0; schema.len()],
             output: [0.0; NUM_HORIZONS],
         };
@@ -277,18 +298,23 @@ impl GvfModel {
     }
 
     fn run(&mut self) -> Result<(), PredictError> {
-        let f = self.input.len();
-        let input = TensorRef::from_array_view(([1_usize, f], &self.input[..]))
-            .map_err(|e| PredictError::Run(e.to_string()))?;
-        let outputs = self
-            .session
-            .run_with_options(ort::inputs![input], &self.run_options)
-            .map_err(|e| PredictError::Run(e.to_string()))?;
-        let (shape, data) = outputs
-            .get(OUTPUT_NAME)
-            .ok_or_else(|| PredictError::Run(format!("no output {OUTPUT_NAME:?}")))?
-            .try_extract_tensor::<f32>()
-            .map_err(|e| PredictError::Run(e.to_string()))?;
+        self.input_tensor
+            .extract_tensor_mut()
+            .1
+            .copy_from_slice(&self.input);
+        // SAFETY: the session, run options and binding are live objects owned by `self`; the
+        // binding holds references to both bound tensors, which `self` also owns, so the input
+        // and output memory stays valid for the call. `RunWithBinding` returns a status that
+        // `result_from_status` takes ownership of.
+        unsafe {
+            ort::Error::result_from_status((ort::api().RunWithBinding)(
+                self.session.ptr().cast_mut(),
+                self.run_options.ptr(),
+                self.binding.ptr(),
+            ))
+        }
+        .map_err(|e| PredictError::Run(e.to_string()))?;
+        let (shape, data) = self.output_tensor.extract_tensor();
         if data.len() != NUM_HORIZONS || shape.len() != 2 {
             return Err(PredictError::Run(format!(
                 "output shape {shape:?}, expected [1, {NUM_HORIZONS}]"
