@@ -56,8 +56,8 @@ impl RuleSpeedParams {
     pub fn target_speed(max_mps: f64) -> Self {
         Self {
             beta: 0.6,
-            alpha_decel: 1.0,
-            alpha_speed: 0.1,
+            alpha_decel: 0.3,
+            alpha_speed: 0.025,
             e_min_mps: -2.0,
             e_max_mps: 2.0,
             horizon: 2,
