@@ -56,6 +56,7 @@ impl FuzzyParams {
     /// Target-speed action in [0, max_mps].
     pub fn target_speed(max_mps: f64) -> Self {
         Self {
+            comfort_drop: 20.0,
             space: ActionSpace::TargetSpeed { max_mps },
             ..Self::pedal()
         }
@@ -129,7 +130,9 @@ impl FuzzyController {
             ActionSpace::TargetSpeed { max_mps } => (ego_speed_mps, max_mps.max(1e-6)),
         };
         let r = ((a - a_ref) / span).clamp(-1.0, 1.0);
-        1.0 - p.comfort_drop * r * r
+        // Clamped: with comfort_drop > 1 a far candidate would otherwise get a negative
+        // membership, which an even greediness exponent would turn positive.
+        (1.0 - p.comfort_drop * r * r).max(0.0)
     }
 
     /// Eq. 9: the centroid of `goal^m` over `actions`; `None` if the goal
@@ -250,6 +253,12 @@ mod tests {
         assert!((f.mu_speed(24.0, 27.0) - 0.5).abs() < 1e-12);
         assert_eq!(f.mu_comfort(0.0, 10.0), 1.0);
         assert!((f.mu_comfort(-1.0, 10.0) - 0.5).abs() < 1e-12);
+        // Target speed: comfort falls with the distance from the current speed, never below 0.
+        let t = FuzzyController::new(FuzzyParams::target_speed(35.0));
+        assert_eq!(t.mu_comfort(20.0, 20.0), 1.0);
+        assert!((t.mu_comfort(23.5, 20.0) - 0.8).abs() < 1e-12);
+        assert_eq!(t.mu_comfort(35.0, 0.0), 0.0);
+        assert_eq!(t.mu_comfort(0.0, 30.0), 0.0);
     }
 
     #[test]
