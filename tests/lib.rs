@@ -12,7 +12,7 @@ use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::rc::Rc;
-use std::sync::mpsc;
+use std::sync::{mpsc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// The workspace checkout (parent of `tests/`).
@@ -21,6 +21,16 @@ pub fn workspace_root() -> PathBuf {
         .parent()
         .expect("tests/ has a parent")
         .to_path_buf()
+}
+
+static HEAVY: Mutex<()> = Mutex::new(());
+
+/// Serialises the load-making and the timing-sensitive integration tests (floods of 131k-point
+/// clouds; the live closed loop whose recording must replay to the same outputs): the tests of
+/// the one test binary run on parallel threads, and a flood beside the live loop delays its
+/// receive stamps past tick boundaries.
+pub fn heavy() -> MutexGuard<'static, ()> {
+    HEAVY.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The venv made by `scripts/setup.sh`.

@@ -422,6 +422,8 @@ fn truth_outcome(events: &[LogEvent]) -> (f64, f64, bool) {
 
 #[test]
 fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
+    // Taken here, in the parent: the body runs in a child process inside the namespace.
+    let _g = gvf_tests::heavy();
     in_netns(
         module_path!(),
         "closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay",

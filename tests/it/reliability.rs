@@ -27,7 +27,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
-use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
@@ -55,12 +54,7 @@ const OUTPUTS: [&str; 4] = [
     "SAFETY_MONITOR_STATS",
 ];
 
-static HEAVY: Mutex<()> = Mutex::new(());
-
-/// Serialises the timing-sensitive tests of this module (they run in child processes).
-fn heavy() -> MutexGuard<'static, ()> {
-    HEAVY.lock().unwrap_or_else(|e| e.into_inner())
-}
+use gvf_tests::heavy;
 
 /// The daemon under test: `GVF_SAFETYD_BIN` (the recorded runs use a release build), else the
 /// binary beside this test binary.

@@ -311,6 +311,7 @@ mod tests {
                 x: vec![0.0; n],
                 ..Default::default()
             }),
+            nonfinite_points: 0,
         };
         let q = HandOver::new(100, 250);
         assert_eq!(q.push(cloud(1, 100)), 0);

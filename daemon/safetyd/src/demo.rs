@@ -83,6 +83,7 @@ pub fn run_episode(
     let mut world = World::new(&spec, seed);
     let decoder = InputDecoder::new(config, std::sync::Arc::new(InputCounters::default()));
     let mut pipeline = Pipeline::new(config, models)?;
+    pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut sink = VecSink::default();
     let mut frame = SensorFrame::default();
     let mut pc = PointCloud::default();

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use msg_types::{DecodeErrorKind, EgoState, LcmMessage, PointCloud};
 
 use crate::config::{Config, MAX_SENSOR_ID_BYTES};
+use crate::recycle::{CloudPool, CloudRecycler};
 
 /// Counters written by the receive side and read by the tick for `monitor_stats_t`.
 #[derive(Debug, Default)]
@@ -105,6 +106,8 @@ pub enum InputMsg {
         recv_us: i64,
         /// The cloud.
         cloud: Box<PointCloud>,
+        /// Points with a NaN or infinite coordinate (counted here, on the receive side).
+        nonfinite_points: u32,
     },
     /// An ego state.
     Ego {
@@ -146,6 +149,16 @@ pub struct InputDecoder {
     sensors: Vec<(String, i8)>,
     max_points: usize,
     counters: Arc<InputCounters>,
+    /// Cloud buffers given back by the tick ([`crate::recycle`]).
+    pool: CloudPool,
+}
+
+/// Points of `c` with a NaN or infinite coordinate.
+pub fn count_nonfinite(c: &PointCloud) -> u32 {
+    let n = c.x.len().min(c.y.len()).min(c.z.len());
+    (0..n)
+        .filter(|&i| !(c.x[i].is_finite() && c.y[i].is_finite() && c.z[i].is_finite()))
+        .count() as u32
 }
 
 impl InputDecoder {
@@ -168,7 +181,13 @@ impl InputDecoder {
                 .collect(),
             max_points: config.tick.max_points_per_cloud,
             counters,
+            pool: CloudPool::default(),
         }
+    }
+
+    /// The handle the tick gives spent cloud buffers back with (see [`crate::recycle`]).
+    pub fn cloud_recycler(&self) -> CloudRecycler {
+        self.pool.recycler()
     }
 
     /// The shared counters.
@@ -220,13 +239,15 @@ impl InputDecoder {
                     InputCounters::inc(&self.counters.inconsistent);
                     return None;
                 }
-                let mut cloud = Box::<PointCloud>::default();
+                let mut cloud = self.pool.take();
                 if let Err(e) = cloud.decode_into(data) {
                     self.count_error(e.kind());
+                    self.pool.give_back(cloud);
                     return None;
                 }
                 if cloud.x.len() > self.max_points {
                     InputCounters::inc(&self.counters.inconsistent);
+                    self.pool.give_back(cloud);
                     return None;
                 }
                 let Some(sensor) = self
@@ -235,12 +256,15 @@ impl InputDecoder {
                     .position(|(id, kind)| *id == cloud.sensor_id && *kind == cloud.sensor_kind)
                 else {
                     InputCounters::inc(&self.counters.unknown_sensor);
+                    self.pool.give_back(cloud);
                     return None;
                 };
+                let nonfinite_points = count_nonfinite(&cloud);
                 Some(InputMsg::Cloud {
                     sensor,
                     recv_us,
                     cloud,
+                    nonfinite_points,
                 })
             }
             ChannelClass::EgoState => {

@@ -6,12 +6,17 @@
 //! further ahead of the tick time than the tolerance is future; both are counted and dropped.
 //! A latched message stamped ahead of the tick time (inside the tolerance) does not make later
 //! messages stale, so one forged future stamp cannot mask a sensor.
+//!
+//! A cloud the latch lets go of (replaced by a newer one, stale, future, or dropped from a full
+//! queue) goes back to the decoder's buffer pool when a [`CloudRecycler`] is set
+//! ([`crate::recycle`]), so the tick thread frees no cloud memory.
 
 use std::collections::VecDeque;
 
 use msg_types::{EgoState, PointCloud};
 
 use crate::input::InputMsg;
+use crate::recycle::CloudRecycler;
 
 /// A latched cloud.
 #[derive(Debug, Clone, Default)]
@@ -56,13 +61,7 @@ pub struct Latch {
     future_tolerance_us: i64,
     counts: LatchCounts,
     dropped: u64,
-}
-
-fn count_nonfinite(c: &PointCloud) -> u32 {
-    let n = c.x.len().min(c.y.len()).min(c.z.len());
-    (0..n)
-        .filter(|&i| !(c.x[i].is_finite() && c.y[i].is_finite() && c.z[i].is_finite()))
-        .count() as u32
+    recycler: Option<CloudRecycler>,
 }
 
 impl Latch {
@@ -77,13 +76,27 @@ impl Latch {
             future_tolerance_us,
             counts: LatchCounts::default(),
             dropped: 0,
+            recycler: None,
+        }
+    }
+
+    /// Give clouds the latch lets go of to `recycler` (instead of freeing them here).
+    pub fn set_recycler(&mut self, recycler: CloudRecycler) {
+        self.recycler = Some(recycler);
+    }
+
+    fn release(&self, msg: InputMsg) {
+        if let (InputMsg::Cloud { cloud, .. }, Some(r)) = (msg, &self.recycler) {
+            r.give(cloud);
         }
     }
 
     /// Queue a received message (in receive order).
     pub fn push(&mut self, msg: InputMsg) {
         if self.pending.len() >= self.pending_capacity {
-            self.pending.pop_front();
+            if let Some(old) = self.pending.pop_front() {
+                self.release(old);
+            }
             self.dropped += 1;
         }
         self.pending.push_back(msg);
@@ -123,26 +136,32 @@ impl Latch {
                     sensor,
                     recv_us,
                     cloud,
+                    nonfinite_points,
                 } => {
                     let Some(slot) = self.clouds.get_mut(sensor) else {
                         continue;
                     };
-                    if cloud.utime > horizon {
+                    let spent = if cloud.utime > horizon {
                         self.counts.future += 1;
+                        Some(cloud)
                     } else if slot
                         .as_ref()
                         .is_some_and(|l| l.cloud.utime <= now_us && cloud.utime <= l.cloud.utime)
                     {
                         self.counts.stale += 1;
+                        Some(cloud)
                     } else {
-                        let nonfinite_points = count_nonfinite(&cloud);
                         self.counts.points_nonfinite += u64::from(nonfinite_points);
                         out.latched_recv_us.push(recv_us);
-                        *slot = Some(LatchedCloud {
+                        slot.replace(LatchedCloud {
                             cloud,
                             recv_us,
                             nonfinite_points,
-                        });
+                        })
+                        .map(|old| old.cloud)
+                    };
+                    if let (Some(c), Some(r)) = (spent, &self.recycler) {
+                        r.give(c);
                     }
                 }
                 InputMsg::Ego { recv_us, ego } => {
@@ -177,19 +196,21 @@ mod tests {
     use super::*;
 
     fn cloud_msg(sensor: usize, utime: i64, recv_us: i64) -> InputMsg {
+        let cloud = Box::new(PointCloud {
+            utime,
+            num_points: 2,
+            x: vec![1.0, f32::NAN],
+            y: vec![0.0; 2],
+            z: vec![0.0; 2],
+            intensity: vec![0.0; 2],
+            radial_velocity: vec![0.0; 2],
+            ..Default::default()
+        });
         InputMsg::Cloud {
             sensor,
             recv_us,
-            cloud: Box::new(PointCloud {
-                utime,
-                num_points: 2,
-                x: vec![1.0, f32::NAN],
-                y: vec![0.0; 2],
-                z: vec![0.0; 2],
-                intensity: vec![0.0; 2],
-                radial_velocity: vec![0.0; 2],
-                ..Default::default()
-            }),
+            nonfinite_points: crate::input::count_nonfinite(&cloud),
+            cloud,
         }
     }
 
@@ -238,6 +259,31 @@ mod tests {
         assert_eq!(l.counts().future, 1);
         assert_eq!(l.ego().unwrap().0.utime, 300);
         assert_eq!(l.clouds()[0].as_ref().unwrap().recv_us, 1_000);
+    }
+
+    #[test]
+    fn clouds_let_go_of_go_back_to_the_pool() {
+        let pool = crate::recycle::CloudPool::default();
+        let mut l = Latch::new(1, 500_000, 3);
+        l.set_recycler(pool.recycler());
+        let mut out = LatchOutput::default();
+        l.push(cloud_msg(0, 200, 1_000));
+        l.push(cloud_msg(0, 300, 2_000)); // replaces the first
+        l.push(cloud_msg(0, 250, 3_000)); // stale: older than the latched one
+        l.process(10_000, &mut out);
+        assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 300);
+        assert_eq!(pool.len(), 2, "the replaced and the stale cloud");
+        l.push(cloud_msg(0, 400, 20_000));
+        l.push(cloud_msg(0, 500, 20_001));
+        l.push(cloud_msg(0, 600, 20_002));
+        l.push(cloud_msg(0, 700, 20_003)); // the queue holds 3: the oldest is dropped
+        assert_eq!(l.dropped(), 1);
+        assert_eq!(pool.len(), 3);
+        assert_eq!(
+            l.counts().points_nonfinite,
+            2,
+            "one NaN in each of two latched clouds"
+        );
     }
 
     #[test]

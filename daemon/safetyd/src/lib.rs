@@ -22,6 +22,7 @@ pub mod model;
 pub mod monitor;
 pub mod ort_lib;
 pub mod pipeline;
+pub mod recycle;
 pub mod replay;
 pub mod schedule;
 pub mod setup;

@@ -167,6 +167,7 @@ pub fn run_live(
         config.tick.input_queue_max_points,
     );
     let mut pipeline = Pipeline::new(config, models)?;
+    pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut sink = LcmSink::new()?;
     let receiver = spawn_receiver(decoder, handover.clone(), clock.clone(), stop.clone())?;
 

@@ -24,6 +24,7 @@ use crate::config::Config;
 use crate::input::InputMsg;
 use crate::latch::{Latch, LatchCounts, LatchOutput};
 use crate::model::{GvfModel, ModelError};
+use crate::recycle::CloudRecycler;
 use crate::sink::OutputSink;
 use crate::telemetry::{Stage, Telemetry};
 
@@ -234,6 +235,12 @@ impl Pipeline {
     /// receive time).
     pub fn push_input(&mut self, msg: InputMsg) {
         self.latch.push(msg);
+    }
+
+    /// Give the clouds the latch lets go of back to the decoder's pool (`recycler` from
+    /// [`crate::input::InputDecoder::cloud_recycler`]) instead of freeing them on the tick.
+    pub fn recycle_clouds_to(&mut self, recycler: CloudRecycler) {
+        self.latch.set_recycler(recycler);
     }
 
     /// Counters so far.

@@ -117,6 +117,7 @@ pub fn run_replay(
         writer: LogWriter::new(BufWriter::with_capacity(1 << 16, file)),
     };
     let mut pipeline = Pipeline::new(config, models)?;
+    pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut telemetry = Telemetry::new();
     let mut misses = 0;
     if let Some(anchor) = anchor {

@@ -200,6 +200,7 @@ fn run_case(
     let config = bench_common::daemon_config(models, 20.0, lidar);
     let mut pipeline = Pipeline::new(&config, Models::load(env, &config)?)?;
     let decoder = InputDecoder::new(&config, std::sync::Arc::new(InputCounters::default()));
+    pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut telemetry = Telemetry::new();
     let mut reader = LogReader::open(log).with_context(|| format!("open {}", log.display()))?;
     let mut ev = LogEvent::default();

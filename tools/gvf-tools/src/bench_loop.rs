@@ -287,6 +287,7 @@ pub fn run_one(
     let clock = Arc::new(MonotonicClock::new());
     let counters = Arc::new(InputCounters::default());
     let decoder = InputDecoder::new(&config, counters.clone());
+    pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let handover = HandOver::new(
         config.tick.input_queue_capacity,
         config.tick.input_queue_max_points,
