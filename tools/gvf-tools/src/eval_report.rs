@@ -49,6 +49,7 @@ impl Row {
                 ("corr", s.corr),
                 ("auc", s.auc),
                 ("auc_safe_now", s.auc_safe_now),
+                ("auc_sustained", s.auc_sustained),
                 ("lead_s", s.lead_s),
             ] {
                 if let Some(v) = v {
@@ -93,9 +94,12 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
             }
             if r.cumulant != Cumulant::Speed {
                 if let Some(a) = s.auc {
+                    let sustained = s.auc_sustained.map_or(String::new(), |v| {
+                        format!(" (labels without one-step box occupancies: {v:.4})")
+                    });
                     out.push((
                         format!("{name} AUC at gamma {} >= 0.95", s.gamma),
-                        format!("{a:.4}"),
+                        format!("{a:.4}{sustained}"),
                         a >= 0.95,
                     ));
                 }
@@ -123,13 +127,13 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
 
 fn markdown_table(rows: &[Row]) -> String {
     let mut s = String::new();
-    s.push_str("| model | case | episodes | gamma | n | RMSE | corr | AUC | AUC (safe now) | lead (s) | events |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| model | case | episodes | gamma | n | RMSE | corr | AUC | AUC (safe now) | AUC (no 1-step occupancies) | lead (s) | events |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         for g in &r.stats {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 model_name(r.cumulant),
                 r.case,
                 r.episodes,
@@ -139,6 +143,7 @@ fn markdown_table(rows: &[Row]) -> String {
                 opt(g.corr, 3),
                 opt(g.auc, 3),
                 opt(g.auc_safe_now, 3),
+                opt(g.auc_sustained, 3),
                 opt(g.lead_s, 2),
                 g.lead_events
             );
@@ -162,8 +167,9 @@ pub fn write_reports(
     args: &EvalArgs,
     _models: &[Loaded],
 ) -> Result<String> {
-    let mut csv =
-        String::from("model,case,episodes,gamma,n,rmse,corr,auc,auc_safe_now,lead_s,lead_events\n");
+    let mut csv = String::from(
+        "model,case,episodes,gamma,n,rmse,corr,auc,auc_safe_now,auc_sustained,lead_s,lead_events\n",
+    );
     let mut text = String::new();
     let _ = writeln!(
         text,
@@ -174,7 +180,7 @@ pub fn write_reports(
         for g in &r.stats {
             let _ = writeln!(
                 csv,
-                "{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{}",
                 model_name(r.cumulant),
                 r.case,
                 r.episodes,
@@ -184,6 +190,7 @@ pub fn write_reports(
                 g.corr.map_or(String::new(), |v| v.to_string()),
                 g.auc.map_or(String::new(), |v| v.to_string()),
                 g.auc_safe_now.map_or(String::new(), |v| v.to_string()),
+                g.auc_sustained.map_or(String::new(), |v| v.to_string()),
                 g.lead_s.map_or(String::new(), |v| v.to_string()),
                 g.lead_events
             );

@@ -10,7 +10,9 @@ use gvf_sim::{ScenarioSpec, World};
 
 use crate::env::{ActionPolicies, Environment, EpisodeEnd};
 use crate::error::{Result, TrainError};
-use crate::metrics::{alarm_lead_steps, pearson, rmse, roc_auc, unsafe_within};
+use crate::metrics::{
+    alarm_lead_steps, pearson, rmse, roc_auc, unsafe_within, without_one_step_occupancies,
+};
 use crate::net::GvfNet;
 use crate::returns::discounted_returns;
 use crate::sim_env::{SimEnv, EVAL_STREAM};
@@ -268,6 +270,10 @@ pub struct GammaStats {
     pub auc: Option<f64>,
     /// Same, only over steps that are safe now (anticipation proper).
     pub auc_safe_now: Option<f64>,
+    /// As `auc`, with labels from the cumulant without its isolated one-step occupancies
+    /// ([`without_one_step_occupancies`]: single scans of clutter or ghosts in the box, which
+    /// nothing can anticipate).
+    pub auc_sustained: Option<f64>,
     /// Mean lead time of `prediction < beta` before the box is first occupied, seconds.
     pub lead_s: Option<f64>,
     /// Episodes that contributed a lead time.
@@ -283,6 +289,8 @@ struct Pool {
     label: Vec<bool>,
     score_safe: Vec<f32>,
     label_safe: Vec<bool>,
+    score_sustained: Vec<f32>,
+    label_sustained: Vec<bool>,
     leads: Vec<f64>,
 }
 
@@ -321,6 +329,14 @@ pub fn score(
                 }
             }
             if safety {
+                let sustained = without_one_step_occupancies(&c, ep.terminated);
+                let labels_sustained = unsafe_within(&sustained, horizon_steps(g), ep.terminated);
+                for (t, l) in labels_sustained.iter().enumerate() {
+                    if let Some(l) = l {
+                        pool.score_sustained.push(1.0 - pk[t]);
+                        pool.label_sustained.push(*l);
+                    }
+                }
                 let labels = unsafe_within(&c, horizon_steps(g), ep.terminated);
                 for (t, l) in labels.iter().enumerate() {
                     if let Some(l) = l {
@@ -366,6 +382,7 @@ pub fn score(
             corr: pearson(&p.pred, &p.ret),
             auc: roc_auc(&p.score, &p.label),
             auc_safe_now: roc_auc(&p.score_safe, &p.label_safe),
+            auc_sustained: roc_auc(&p.score_sustained, &p.label_sustained),
             lead_s: (!p.leads.is_empty())
                 .then(|| p.leads.iter().sum::<f64>() / p.leads.len() as f64),
             lead_events: p.leads.len(),
