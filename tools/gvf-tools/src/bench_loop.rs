@@ -296,6 +296,14 @@ pub fn run_one(
     let mut sink = CountingSink::default();
     let mut telemetry = Telemetry::new();
 
+    // cyclictest and the priority first: spawning a process can take seconds with a cold page
+    // cache (the LIDAR log is 3.4 GB), and the schedule must not start before the loop does.
+    let cyc = if o.cyclictest {
+        Some(spawn_cyclictest(period_us, o.duration_s)?)
+    } else {
+        None
+    };
+    set_nice(NICE);
     // Inputs start one period before the first tick.
     let start_us = (clock.now_us() / period_us + 2) * period_us;
     let feeder = spawn_feeder(
@@ -306,12 +314,6 @@ pub fn run_one(
         start_us - period_us,
         stop.clone(),
     );
-    let cyc = if o.cyclictest {
-        Some(spawn_cyclictest(period_us, o.duration_s)?)
-    } else {
-        None
-    };
-    set_nice(NICE);
     let end_us = start_us + (o.duration_s * 1e6).round() as i64;
     let wall = Instant::now();
     let totals = TickLoop {
