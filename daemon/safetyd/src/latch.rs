@@ -85,8 +85,9 @@ impl Latch {
         self.recycler = Some(recycler);
     }
 
-    fn release(&self, msg: InputMsg) {
-        if let (InputMsg::Cloud { cloud, .. }, Some(r)) = (msg, &self.recycler) {
+    /// A cloud the latch lets go of: back to the pool if a recycler is set, else freed here.
+    fn recycle(&self, cloud: Box<PointCloud>) {
+        if let Some(r) = &self.recycler {
             r.give(cloud);
         }
     }
@@ -94,8 +95,8 @@ impl Latch {
     /// Queue a received message (in receive order).
     pub fn push(&mut self, msg: InputMsg) {
         if self.pending.len() >= self.pending_capacity {
-            if let Some(old) = self.pending.pop_front() {
-                self.release(old);
+            if let Some(InputMsg::Cloud { cloud, .. }) = self.pending.pop_front() {
+                self.recycle(cloud);
             }
             self.dropped += 1;
         }
@@ -160,8 +161,8 @@ impl Latch {
                         })
                         .map(|old| old.cloud)
                     };
-                    if let (Some(c), Some(r)) = (spent, &self.recycler) {
-                        r.give(c);
+                    if let Some(c) = spent {
+                        self.recycle(c);
                     }
                 }
                 InputMsg::Ego { recv_us, ego } => {

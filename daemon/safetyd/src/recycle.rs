@@ -18,13 +18,16 @@ pub const POOL_CAPACITY: usize = 4;
 #[derive(Debug, Clone)]
 pub struct CloudPool {
     rx: Receiver<Box<PointCloud>>,
-    tx: Sender<Box<PointCloud>>,
+    recycler: CloudRecycler,
 }
 
 impl Default for CloudPool {
     fn default() -> Self {
         let (tx, rx) = crossbeam_channel::bounded(POOL_CAPACITY);
-        Self { rx, tx }
+        Self {
+            rx,
+            recycler: CloudRecycler { tx },
+        }
     }
 }
 
@@ -36,14 +39,12 @@ impl CloudPool {
 
     /// Give a buffer back (the decoder's own failed decodes); dropped if the pool is full.
     pub fn give_back(&self, cloud: Box<PointCloud>) {
-        let _ = self.tx.try_send(cloud);
+        self.recycler.give(cloud);
     }
 
     /// The handle that gives buffers back to this pool.
     pub fn recycler(&self) -> CloudRecycler {
-        CloudRecycler {
-            tx: self.tx.clone(),
-        }
+        self.recycler.clone()
     }
 
     /// Buffers waiting now.

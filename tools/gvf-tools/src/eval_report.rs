@@ -61,10 +61,6 @@ impl Row {
     }
 }
 
-fn model_name(c: Cumulant) -> &'static str {
-    c.model_stem()
-}
-
 /// The longest alarm lead a perfect predictor can give at threshold `beta`, seconds at
 /// `hz`: with the box occupied from step k on, the return is 1 − γ^k, below β only while
 /// k < ln(1 − β) / ln γ.
@@ -76,7 +72,7 @@ fn ideal_lead_s(gamma: f64, beta: f64, hz: f64) -> f64 {
 fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
     let mut out = Vec::new();
     for r in rows.iter().filter(|r| r.case == "all") {
-        let name = model_name(r.cumulant);
+        let name = r.cumulant.model_stem();
         for s in &r.stats {
             let limit = if s.gamma == GAMMAS[0] {
                 Some(0.08)
@@ -134,7 +130,7 @@ fn markdown_table(rows: &[Row]) -> String {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                model_name(r.cumulant),
+                r.cumulant.model_stem(),
                 r.case,
                 r.episodes,
                 g.gamma,
@@ -181,7 +177,7 @@ pub fn write_reports(
             let _ = writeln!(
                 csv,
                 "{},{},{},{},{},{},{},{},{},{},{},{}",
-                model_name(r.cumulant),
+                r.cumulant.model_stem(),
                 r.case,
                 r.episodes,
                 g.gamma,
@@ -197,7 +193,7 @@ pub fn write_reports(
             let _ = writeln!(
                 text,
                 "{:<13} {:<16} {:>6} {:>7} {:>8} {:>6} {:>6} {:>6} {:>8} {:>6}",
-                model_name(r.cumulant),
+                r.cumulant.model_stem(),
                 r.case,
                 g.gamma,
                 g.n,

@@ -117,22 +117,11 @@ pub struct OrtPredictor {
 impl OrtPredictor {
     /// Load `front_safety.card.json`, `rear_safety.card.json`, `speed.card.json` from `dir`.
     pub fn load(env: &Environment, dir: &Path) -> Result<Self> {
+        let load = |c: Cumulant| BatchedModel::load(env, &dir.join(c.card_file_name()), c);
         Ok(Self {
-            front: BatchedModel::load(
-                env,
-                &dir.join(Cumulant::Front.card_file_name()),
-                Cumulant::Front,
-            )?,
-            rear: BatchedModel::load(
-                env,
-                &dir.join(Cumulant::Rear.card_file_name()),
-                Cumulant::Rear,
-            )?,
-            speed: BatchedModel::load(
-                env,
-                &dir.join(Cumulant::Speed.card_file_name()),
-                Cumulant::Speed,
-            )?,
+            front: load(Cumulant::Front)?,
+            rear: load(Cumulant::Rear)?,
+            speed: load(Cumulant::Speed)?,
             features: Features::default(),
             calls: 0,
         })

@@ -318,6 +318,12 @@ pub fn score(
         let pred = predict_episode(net, ep, cumulant)?;
         let c = ep.cumulants(cumulant);
         let cont = ep.continuations();
+        // Labels for `auc_sustained` (safety cumulants only; the same for every gamma).
+        let sustained = if safety {
+            without_one_step_occupancies(&c, ep.terminated)
+        } else {
+            Vec::new()
+        };
         for (k, &g) in gammas.iter().enumerate() {
             let pk: Vec<f32> = pred.iter().skip(k).step_by(h).copied().collect();
             let r = discounted_returns(&c, &cont, g, tail_tolerance);
@@ -329,7 +335,6 @@ pub fn score(
                 }
             }
             if safety {
-                let sustained = without_one_step_occupancies(&c, ep.terminated);
                 let labels_sustained = unsafe_within(&sustained, horizon_steps(g), ep.terminated);
                 for (t, l) in labels_sustained.iter().enumerate() {
                     if let Some(l) = l {
