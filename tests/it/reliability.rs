@@ -759,7 +759,8 @@ fn flood_drops_the_oldest_never_the_newest() {
             let dir = TempDir::new("rel-flood");
             let cards = model_cards(&dir.join("models"));
             let mut cfg = base_config(&dir, &cards);
-            // A tiny hand-over queue: 10× the rate (≈ 30 messages per tick) must overflow it.
+            // Tiny hand-over queues: 10× the rate (10 messages per stream and tick) must
+            // overflow them. Four messages of a stream still cover 15 ms of wake-up lateness.
             cfg.tick.input_queue_capacity = 4;
             cfg.telemetry.stats_period_s = 0.5;
             let (o, summary, rss, stopped) = flood(

@@ -6,22 +6,21 @@
 //! takes the raw bytes (so nothing is dropped silently by the crate); decoding is ours. A last
 //! catch-all subscription (`.*`, [`AnyMsg`], which copies nothing) sees every message; LCM
 //! dispatches to subscriptions in subscription order, so when no input or own-output handler
-//! ran before it, the message was on an unknown channel and is counted. Decoded inputs go over
-//! a bounded crossbeam channel; when it is full the oldest message is dropped (and counted) so
-//! the receiver never blocks on the tick.
+//! ran before it, the message was on an unknown channel and is counted. Decoded inputs go to the
+//! tick through the [`HandOver`] queues, which drop the oldest of a stream when full (counted),
+//! so the receiver never blocks on the tick.
 
 use std::cell::Cell;
 use std::io::{Read, Write};
 use std::rc::Rc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TrySendError};
-
 use crate::clock::Clock;
-use crate::input::{ChannelClass, InputDecoder, InputMsg};
+pub use crate::handover::HandOver;
+use crate::input::{ChannelClass, InputDecoder};
 use crate::lcm_publish::LcmPublisher;
 use crate::sink::OutputSink;
 use crate::stop::StopSignal;
@@ -70,69 +69,6 @@ impl lcm::Message for AnyMsg {
     }
     fn size(&self) -> usize {
         0
-    }
-}
-
-/// Bounded hand-over queue: at most `capacity` messages and `max_points` points in flight;
-/// when either is exceeded the oldest messages are dropped (never the newest).
-#[derive(Debug, Clone)]
-pub struct HandOver {
-    tx: Sender<InputMsg>,
-    rx: Receiver<InputMsg>,
-    points: Arc<AtomicUsize>,
-    max_points: usize,
-}
-
-fn points_of(msg: &InputMsg) -> usize {
-    match msg {
-        InputMsg::Cloud { cloud, .. } => cloud.x.len(),
-        InputMsg::Ego { .. } => 0,
-    }
-}
-
-impl HandOver {
-    /// A queue of `capacity` messages holding at most `max_points` cloud points.
-    pub fn new(capacity: usize, max_points: usize) -> Self {
-        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
-        Self {
-            tx,
-            rx,
-            points: Arc::new(AtomicUsize::new(0)),
-            max_points: max_points.max(1),
-        }
-    }
-
-    fn take(&self) -> Option<InputMsg> {
-        let m = self.rx.try_recv().ok()?;
-        self.points.fetch_sub(points_of(&m), Ordering::Relaxed);
-        Some(m)
-    }
-
-    /// Everything queued now, oldest first (the tick side).
-    pub fn drain(&self) -> impl Iterator<Item = InputMsg> + '_ {
-        std::iter::from_fn(move || self.take())
-    }
-
-    /// Enqueue, dropping the oldest messages while full; returns how many were dropped.
-    pub fn push(&self, mut msg: InputMsg) -> u64 {
-        let mut dropped = 0;
-        let n = points_of(&msg);
-        while self.points.load(Ordering::Relaxed) + n > self.max_points && self.take().is_some() {
-            dropped += 1;
-        }
-        self.points.fetch_add(n, Ordering::Relaxed);
-        loop {
-            match self.tx.try_send(msg) {
-                Ok(()) => return dropped,
-                Err(TrySendError::Full(m)) => {
-                    msg = m;
-                    if self.take().is_some() {
-                        dropped += 1;
-                    }
-                }
-                Err(TrySendError::Disconnected(_)) => return dropped,
-            }
-        }
     }
 }
 
@@ -271,56 +207,5 @@ impl LcmSink {
 impl OutputSink for LcmSink {
     fn publish(&mut self, _utime_us: i64, channel: &str, data: &[u8]) -> std::io::Result<()> {
         self.lcm.publish(channel, data)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use msg_types::EgoState;
-
-    fn ego(utime: i64) -> InputMsg {
-        InputMsg::Ego {
-            recv_us: utime,
-            ego: EgoState {
-                utime,
-                ..Default::default()
-            },
-        }
-    }
-
-    #[test]
-    fn handover_drops_the_oldest_never_the_newest() {
-        let q = HandOver::new(3, 1000);
-        let mut dropped = 0;
-        for k in 0..10 {
-            dropped += q.push(ego(k));
-        }
-        assert_eq!(dropped, 7);
-        let kept: Vec<i64> = q.drain().map(|m| m.recv_us()).collect();
-        assert_eq!(kept, vec![7, 8, 9]);
-    }
-
-    #[test]
-    fn handover_bounds_the_points_in_flight() {
-        let cloud = |recv_us: i64, n: usize| InputMsg::Cloud {
-            sensor: 0,
-            recv_us,
-            cloud: Box::new(msg_types::PointCloud {
-                num_points: n as i32,
-                x: vec![0.0; n],
-                ..Default::default()
-            }),
-            nonfinite_points: 0,
-        };
-        let q = HandOver::new(100, 250);
-        assert_eq!(q.push(cloud(1, 100)), 0);
-        assert_eq!(q.push(cloud(2, 100)), 0);
-        assert_eq!(q.push(ego(3)), 0);
-        // 300 points would be in flight: the oldest cloud goes.
-        assert_eq!(q.push(cloud(4, 100)), 1);
-        let kept: Vec<i64> = q.drain().map(|m| m.recv_us()).collect();
-        assert_eq!(kept, vec![2, 3, 4]);
-        assert_eq!(q.push(cloud(5, 250)), 0);
     }
 }

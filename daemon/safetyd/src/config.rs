@@ -46,7 +46,8 @@ pub struct TickConfig {
     pub rate_hz: f64,
     /// A tick starting later than this after its deadline is a deadline miss, ms.
     pub late_threshold_ms: f64,
-    /// Capacity of the receive → tick queue (messages); when full the oldest is dropped.
+    /// Capacity of each input stream's receive → tick queue (one per sensor and one for the ego
+    /// state), messages; when full the stream's oldest is dropped.
     pub input_queue_capacity: usize,
     /// Cloud points the receive → tick queue may hold (bounds memory); beyond, the oldest go.
     pub input_queue_max_points: usize,

@@ -1,7 +1,8 @@
 //! Latch stage: zero-order hold of the latest point cloud per configured sensor and the latest
-//! ego state. Messages are taken in receive order up to the tick time only (later ones wait for
-//! the next tick), so a tick's inputs are defined by receive stamps and the tick time alone;
-//! this is what makes a replay of a recorded run reproduce it. A message whose `utime` is not
+//! ego state. Each input stream (sensor, ego) is taken in receive order up to the tick time
+//! only (later messages wait for the next tick), so a tick's inputs are defined by receive
+//! stamps and the tick time alone; this is what makes a replay of a recorded run reproduce it.
+//! Streams wait in separate bounded queues, like the hand-over's ([`crate::handover`]). A message whose `utime` is not
 //! newer than the latched one (duplicated, reordered, backwards) is stale; one whose `utime` is
 //! further ahead of the tick time than the tolerance is future; both are counted and dropped.
 //! A latched message stamped ahead of the tick time (inside the tolerance) does not make later
@@ -54,7 +55,8 @@ pub struct LatchOutput {
 /// Latch state.
 #[derive(Debug)]
 pub struct Latch {
-    pending: VecDeque<InputMsg>,
+    /// Messages waiting for a later tick: one queue per sensor, then the ego state's.
+    pending: Vec<VecDeque<InputMsg>>,
     pending_capacity: usize,
     clouds: Vec<Option<LatchedCloud>>,
     ego: Option<(EgoState, i64)>,
@@ -65,11 +67,13 @@ pub struct Latch {
 }
 
 impl Latch {
-    /// A latch for `num_sensors` configured sensors. At most `pending_capacity` messages wait
-    /// for a later tick (beyond that the oldest are dropped and counted).
+    /// A latch for `num_sensors` configured sensors. At most `pending_capacity` messages per
+    /// stream wait for a later tick (beyond that the stream's oldest are dropped and counted).
     pub fn new(num_sensors: usize, future_tolerance_us: i64, pending_capacity: usize) -> Self {
         Self {
-            pending: VecDeque::with_capacity(pending_capacity),
+            pending: (0..=num_sensors)
+                .map(|_| VecDeque::with_capacity(pending_capacity.max(1)))
+                .collect(),
             pending_capacity: pending_capacity.max(1),
             clouds: vec![None; num_sensors],
             ego: None,
@@ -92,15 +96,29 @@ impl Latch {
         }
     }
 
-    /// Queue a received message (in receive order).
+    /// Queue a received message (each stream in receive order). A cloud from a sensor the latch
+    /// does not know is let go of.
     pub fn push(&mut self, msg: InputMsg) {
-        if self.pending.len() >= self.pending_capacity {
-            if let Some(InputMsg::Cloud { cloud, .. }) = self.pending.pop_front() {
+        let stream = match &msg {
+            InputMsg::Cloud { sensor, .. } => *sensor,
+            InputMsg::Ego { .. } => self.clouds.len(),
+        };
+        let Some(queue) = self.pending.get_mut(stream) else {
+            if let InputMsg::Cloud { cloud, .. } = msg {
                 self.recycle(cloud);
             }
+            return;
+        };
+        let spent = if queue.len() >= self.pending_capacity {
             self.dropped += 1;
+            queue.pop_front()
+        } else {
+            None
+        };
+        queue.push_back(msg);
+        if let Some(InputMsg::Cloud { cloud, .. }) = spent {
+            self.recycle(cloud);
         }
-        self.pending.push_back(msg);
     }
 
     /// Messages dropped because too many were waiting.
@@ -128,57 +146,15 @@ impl Latch {
     pub fn process(&mut self, now_us: i64, out: &mut LatchOutput) {
         out.latched_recv_us.clear();
         let horizon = now_us.saturating_add(self.future_tolerance_us);
-        while self.pending.front().is_some_and(|m| m.recv_us() <= now_us) {
-            let Some(msg) = self.pending.pop_front() else {
-                break;
-            };
-            match msg {
-                InputMsg::Cloud {
-                    sensor,
-                    recv_us,
-                    cloud,
-                    nonfinite_points,
-                } => {
-                    let Some(slot) = self.clouds.get_mut(sensor) else {
-                        continue;
-                    };
-                    let spent = if cloud.utime > horizon {
-                        self.counts.future += 1;
-                        Some(cloud)
-                    } else if slot
-                        .as_ref()
-                        .is_some_and(|l| l.cloud.utime <= now_us && cloud.utime <= l.cloud.utime)
-                    {
-                        self.counts.stale += 1;
-                        Some(cloud)
-                    } else {
-                        self.counts.points_nonfinite += u64::from(nonfinite_points);
-                        out.latched_recv_us.push(recv_us);
-                        slot.replace(LatchedCloud {
-                            cloud,
-                            recv_us,
-                            nonfinite_points,
-                        })
-                        .map(|old| old.cloud)
-                    };
-                    if let Some(c) = spent {
-                        self.recycle(c);
-                    }
-                }
-                InputMsg::Ego { recv_us, ego } => {
-                    if ego.utime > horizon {
-                        self.counts.future += 1;
-                    } else if self
-                        .ego
-                        .as_ref()
-                        .is_some_and(|(l, _)| l.utime <= now_us && ego.utime <= l.utime)
-                    {
-                        self.counts.stale += 1;
-                    } else {
-                        out.latched_recv_us.push(recv_us);
-                        self.ego = Some((ego, recv_us));
-                    }
-                }
+        for stream in 0..self.pending.len() {
+            while self.pending[stream]
+                .front()
+                .is_some_and(|m| m.recv_us() <= now_us)
+            {
+                let Some(msg) = self.pending[stream].pop_front() else {
+                    break;
+                };
+                self.latch_one(msg, now_us, horizon, out);
             }
         }
         out.oldest_sensor_age_us = self.clouds.iter().try_fold(0i64, |acc, c| {
@@ -189,6 +165,59 @@ impl Latch {
             .ego
             .as_ref()
             .map(|(_, recv)| now_us.saturating_sub(*recv));
+    }
+
+    /// Latch one message taken from its queue, or count it stale or future and let it go.
+    fn latch_one(&mut self, msg: InputMsg, now_us: i64, horizon: i64, out: &mut LatchOutput) {
+        match msg {
+            InputMsg::Cloud {
+                sensor,
+                recv_us,
+                cloud,
+                nonfinite_points,
+            } => {
+                let Some(slot) = self.clouds.get_mut(sensor) else {
+                    self.recycle(cloud);
+                    return;
+                };
+                let spent = if cloud.utime > horizon {
+                    self.counts.future += 1;
+                    Some(cloud)
+                } else if slot
+                    .as_ref()
+                    .is_some_and(|l| l.cloud.utime <= now_us && cloud.utime <= l.cloud.utime)
+                {
+                    self.counts.stale += 1;
+                    Some(cloud)
+                } else {
+                    self.counts.points_nonfinite += u64::from(nonfinite_points);
+                    out.latched_recv_us.push(recv_us);
+                    slot.replace(LatchedCloud {
+                        cloud,
+                        recv_us,
+                        nonfinite_points,
+                    })
+                    .map(|old| old.cloud)
+                };
+                if let Some(c) = spent {
+                    self.recycle(c);
+                }
+            }
+            InputMsg::Ego { recv_us, ego } => {
+                if ego.utime > horizon {
+                    self.counts.future += 1;
+                } else if self
+                    .ego
+                    .as_ref()
+                    .is_some_and(|(l, _)| l.utime <= now_us && ego.utime <= l.utime)
+                {
+                    self.counts.stale += 1;
+                } else {
+                    out.latched_recv_us.push(recv_us);
+                    self.ego = Some((ego, recv_us));
+                }
+            }
+        }
     }
 }
 
@@ -297,6 +326,20 @@ mod tests {
         l.process(1_050_000, &mut out);
         assert_eq!(l.counts().stale, 0);
         assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 1_040_000);
+    }
+
+    #[test]
+    fn a_flood_on_one_stream_does_not_push_out_another() {
+        let mut l = Latch::new(2, 500_000, 3);
+        let mut out = LatchOutput::default();
+        l.push(cloud_msg(0, 100, 1_000));
+        for k in 0..10 {
+            l.push(cloud_msg(1, 200 + k, 2_000 + k));
+        }
+        assert_eq!(l.dropped(), 7);
+        l.process(10_000, &mut out);
+        assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 100);
+        assert_eq!(l.clouds()[1].as_ref().unwrap().cloud.utime, 209);
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub mod config;
 pub mod config_error;
 pub mod demo;
 pub mod error;
+pub mod handover;
 pub mod input;
 pub mod latch;
 pub mod lcm_publish;

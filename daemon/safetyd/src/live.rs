@@ -163,6 +163,7 @@ pub fn run_live(
     let counters = Arc::new(InputCounters::default());
     let decoder = InputDecoder::new(config, counters.clone());
     let handover = HandOver::new(
+        config.sensors.len(),
         config.tick.input_queue_capacity,
         config.tick.input_queue_max_points,
     );

@@ -289,6 +289,7 @@ pub fn run_one(
     let decoder = InputDecoder::new(&config, counters.clone());
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let handover = HandOver::new(
+        config.sensors.len(),
         config.tick.input_queue_capacity,
         config.tick.input_queue_max_points,
     );
