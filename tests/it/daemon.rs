@@ -21,7 +21,7 @@ use gvf_tests::{
     workspace_bin, workspace_root, ChildGuard, PythonPeer, TempDir,
 };
 use gvf_train::card::{export_layers, CardInputs};
-use msg_types::log::{LogEvent, LogReader};
+use msg_types::log::{LogEvent, LogReader, LogWriter};
 use msg_types::{AccCommand, LcmMessage, SimTruth};
 use onnx_protobuf::Message as _;
 use sha2::{Digest, Sha256};
@@ -378,6 +378,36 @@ fn replay_of_the_same_log_is_byte_identical() {
     for e in events.iter().filter(|e| e.channel == "ACC_COMMAND") {
         assert_eq!(AccCommand::decode(&e.data).unwrap().utime, e.utime);
     }
+
+    // A recorded run that skipped a slot (a deadline miss): the input with A's outputs minus
+    // tick 100's ACC_COMMAND. Its replay skips tick 100 again and matches A before it.
+    let skip = 100;
+    let mut merged = read_log(&input);
+    merged.extend(
+        events
+            .iter()
+            .filter(|e| {
+                e.channel != "ACC_COMMAND" || AccCommand::decode(&e.data).unwrap().tick != skip
+            })
+            .cloned(),
+    );
+    merged.sort_by_key(|e| e.utime);
+    let skipped = dir.join("skipped.lcmlog");
+    let mut w = LogWriter::new(std::fs::File::create(&skipped).unwrap());
+    for e in &merged {
+        w.write_event(e.utime, &e.channel, &e.data).unwrap();
+    }
+    w.flush().unwrap();
+    let c = dir.join("c.lcmlog");
+    replay(&skipped, &c, &config);
+    let again = outputs_by_tick(&read_log(&c));
+    let ran: std::collections::BTreeSet<i64> = again.keys().map(|k| k.0).collect();
+    assert!(!ran.contains(&skip), "the skipped slot ran");
+    assert!(ran.contains(&(skip - 1)) && ran.contains(&(skip + 1)));
+    assert_eq!(ran.len(), ticks.len() - 1);
+    for (k, v) in by_tick.range(..(skip, String::new())) {
+        assert_eq!(again.get(k), Some(v), "tick {k:?} before the skip differs");
+    }
 }
 
 #[test]
@@ -453,9 +483,13 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
                 .stdout(Stdio::null());
             let mut logger = ChildGuard::spawn(logger_cmd);
 
+            // The daemon records its own run too: the inputs its ticks took and its outputs.
+            let record = dir.join("record.lcmlog");
             let mut dcmd = netns_command(daemon());
             dcmd.args(["run", "--config"])
                 .arg(&config)
+                .arg("--record")
+                .arg(&record)
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped());
             let mut d = ChildGuard::spawn(dcmd);
@@ -558,16 +592,44 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
                 .collect();
             assert!(modes.contains(&AccCommand::MODE_SAFETY_DECELERATE));
 
-            // Record == resim: replaying the recorded run reproduces its outputs tick for tick.
-            let resim = dir.join("resim.lcmlog");
-            replay(&live_log, &resim, &config);
-            let live = outputs_by_tick(&events);
-            let again = outputs_by_tick(&read_log(&resim));
-            let common: Vec<_> = live.keys().filter(|k| again.contains_key(*k)).collect();
-            assert!(common.len() >= 3 * 400, "{} common outputs", common.len());
-            let differing: Vec<_> = common
+            // The record holds what went out on the bus: every output lcm-logger heard is in
+            // it, byte for byte.
+            let recorded = outputs_by_tick(&read_log(&record));
+            let on_bus = outputs_by_tick(&events);
+            assert!(
+                on_bus.len() >= 3 * 400,
+                "{} outputs on the bus",
+                on_bus.len()
+            );
+            let not_recorded: Vec<_> = on_bus
                 .iter()
-                .filter(|k| live[**k] != again[**k])
+                .filter(|(k, v)| recorded.get(*k) != Some(*v))
+                .map(|(k, _)| k)
+                .take(5)
+                .collect();
+            assert!(
+                not_recorded.is_empty(),
+                "bus outputs missing from the record: {not_recorded:?}"
+            );
+            assert!(
+                stdout.contains("record") && stdout.contains("0 dropped"),
+                "{stdout}"
+            );
+
+            // Record == resim: replaying the daemon's record reproduces every output of the
+            // run, tick for tick, byte for byte.
+            let resim = dir.join("resim.lcmlog");
+            replay(&record, &resim, &config);
+            let again = outputs_by_tick(&read_log(&resim));
+            assert_eq!(
+                again.keys().collect::<Vec<_>>(),
+                recorded.keys().collect::<Vec<_>>(),
+                "the replay ran other ticks than the live run"
+            );
+            let differing: Vec<_> = recorded
+                .iter()
+                .filter(|(k, v)| again.get(*k) != Some(*v))
+                .map(|(k, _)| k)
                 .take(5)
                 .collect();
             assert!(

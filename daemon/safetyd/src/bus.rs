@@ -101,12 +101,14 @@ fn new_lcm() -> Result<lcm::Lcm, BusError> {
 }
 
 /// Start the receive thread: it creates its own `Lcm`, subscribes, and runs until `stop`.
-/// It reports set-up success or failure before returning.
+/// It reports set-up success or failure before returning. With `keep_raw` every decoded input
+/// keeps its encoded bytes (the daemon records its run, [`crate::record`]).
 pub fn spawn_receiver(
     decoder: InputDecoder,
     handover: HandOver,
     clock: Arc<dyn Clock>,
     stop: Arc<StopSignal>,
+    keep_raw: bool,
 ) -> Result<JoinHandle<()>, BusError> {
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), BusError>>(1);
     let handle = std::thread::Builder::new()
@@ -136,7 +138,10 @@ pub fn spawn_receiver(
                 // catch-all below has the same, so both see the same messages.
                 lcm.subscribe(&channel, move |raw: RawBytes| {
                     h.set(true);
-                    if let Some(msg) = d.decode_input(class, &raw.0, c.now_us()) {
+                    if let Some(mut msg) = d.decode_input(class, &raw.0, c.now_us()) {
+                        if keep_raw {
+                            msg.set_raw(raw.0);
+                        }
                         for _ in 0..q.push(msg) {
                             d.counters().count_dropped();
                         }

@@ -114,6 +114,7 @@ mod tests {
                 utime: recv_us,
                 ..Default::default()
             },
+            raw: None,
         }
     }
 
@@ -127,6 +128,7 @@ mod tests {
                 ..Default::default()
             }),
             nonfinite_points: 0,
+            raw: None,
         }
     }
 

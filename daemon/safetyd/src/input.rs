@@ -108,6 +108,8 @@ pub enum InputMsg {
         cloud: Box<PointCloud>,
         /// Points with a NaN or infinite coordinate (counted here, on the receive side).
         nonfinite_points: u32,
+        /// The encoded message, kept only when the daemon records its run ([`crate::record`]).
+        raw: Option<Vec<u8>>,
     },
     /// An ego state.
     Ego {
@@ -115,6 +117,8 @@ pub enum InputMsg {
         recv_us: i64,
         /// The state.
         ego: EgoState,
+        /// See `Cloud::raw`.
+        raw: Option<Vec<u8>>,
     },
 }
 
@@ -123,6 +127,31 @@ impl InputMsg {
     pub fn recv_us(&self) -> i64 {
         match self {
             InputMsg::Cloud { recv_us, .. } | InputMsg::Ego { recv_us, .. } => *recv_us,
+        }
+    }
+
+    /// A receive stamp at or before `tick_us` becomes `tick_us + 1`: the live loop applies this
+    /// to messages that reached the hand-over only after the tick at `tick_us` had drained it,
+    /// so a message is always stamped after the last tick that could not see it (and a replay
+    /// of the daemon's record feeds it to the same tick as the live run did).
+    pub fn stamp_after(&mut self, tick_us: i64) {
+        let (InputMsg::Cloud { recv_us, .. } | InputMsg::Ego { recv_us, .. }) = self;
+        if *recv_us <= tick_us {
+            *recv_us = tick_us + 1;
+        }
+    }
+
+    /// Keep the encoded message beside the decoded one (for the record).
+    pub fn set_raw(&mut self, bytes: Vec<u8>) {
+        let (InputMsg::Cloud { raw, .. } | InputMsg::Ego { raw, .. }) = self;
+        *raw = Some(bytes);
+    }
+
+    /// The input channel class of the message.
+    pub fn class(&self) -> ChannelClass {
+        match self {
+            InputMsg::Cloud { .. } => ChannelClass::SensorPoints,
+            InputMsg::Ego { .. } => ChannelClass::EgoState,
         }
     }
 }
@@ -265,12 +294,17 @@ impl InputDecoder {
                     recv_us,
                     cloud,
                     nonfinite_points,
+                    raw: None,
                 })
             }
             ChannelClass::EgoState => {
                 InputCounters::inc(&self.counters.received);
                 match EgoState::decode(data) {
-                    Ok(ego) => Some(InputMsg::Ego { recv_us, ego }),
+                    Ok(ego) => Some(InputMsg::Ego {
+                        recv_us,
+                        ego,
+                        raw: None,
+                    }),
                     Err(e) => {
                         self.count_error(e.kind());
                         None
@@ -324,6 +358,18 @@ mod tests {
             radial_velocity: vec![0.0; n],
         }
         .encode()
+    }
+
+    #[test]
+    fn a_late_message_is_stamped_after_the_tick_that_missed_it() {
+        let d = decoder();
+        let mut m = d
+            .decode("SENSOR_POINTS", &cloud("radar_rear", 3), 990)
+            .unwrap();
+        m.stamp_after(1_000);
+        assert_eq!(m.recv_us(), 1_001);
+        m.stamp_after(500);
+        assert_eq!(m.recv_us(), 1_001, "a later stamp is kept");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use std::collections::VecDeque;
 
 use msg_types::{EgoState, PointCloud};
 
-use crate::input::InputMsg;
+use crate::input::{ChannelClass, InputMsg};
 use crate::recycle::CloudRecycler;
 
 /// A latched cloud.
@@ -50,6 +50,20 @@ pub struct LatchOutput {
     pub ego_age_us: Option<i64>,
     /// Receive stamps of the messages latched this tick (for the latency histogram).
     pub latched_recv_us: Vec<i64>,
+    /// The encoded messages taken this tick (latched, stale or future) that carried their
+    /// bytes, with their receive stamps: what the daemon's record holds ([`crate::record`]).
+    pub taken_raw: Vec<TakenRaw>,
+}
+
+/// An encoded input message the latch took, for the record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TakenRaw {
+    /// Receive stamp, µs.
+    pub recv_us: i64,
+    /// Its channel class (sensor points or ego state).
+    pub class: ChannelClass,
+    /// The encoded message.
+    pub data: Vec<u8>,
 }
 
 /// Latch state.
@@ -145,6 +159,7 @@ impl Latch {
     /// report ages at `now_us`.
     pub fn process(&mut self, now_us: i64, out: &mut LatchOutput) {
         out.latched_recv_us.clear();
+        out.taken_raw.clear();
         let horizon = now_us.saturating_add(self.future_tolerance_us);
         for stream in 0..self.pending.len() {
             while self.pending[stream]
@@ -169,13 +184,22 @@ impl Latch {
 
     /// Latch one message taken from its queue, or count it stale or future and let it go.
     fn latch_one(&mut self, msg: InputMsg, now_us: i64, horizon: i64, out: &mut LatchOutput) {
+        let class = msg.class();
         match msg {
             InputMsg::Cloud {
                 sensor,
                 recv_us,
                 cloud,
                 nonfinite_points,
+                raw,
             } => {
+                if let Some(data) = raw {
+                    out.taken_raw.push(TakenRaw {
+                        recv_us,
+                        class,
+                        data,
+                    });
+                }
                 let Some(slot) = self.clouds.get_mut(sensor) else {
                     self.recycle(cloud);
                     return;
@@ -203,7 +227,14 @@ impl Latch {
                     self.recycle(c);
                 }
             }
-            InputMsg::Ego { recv_us, ego } => {
+            InputMsg::Ego { recv_us, ego, raw } => {
+                if let Some(data) = raw {
+                    out.taken_raw.push(TakenRaw {
+                        recv_us,
+                        class,
+                        data,
+                    });
+                }
                 if ego.utime > horizon {
                     self.counts.future += 1;
                 } else if self
@@ -241,6 +272,7 @@ mod tests {
             recv_us,
             nonfinite_points: crate::input::count_nonfinite(&cloud),
             cloud,
+            raw: None,
         }
     }
 
@@ -251,6 +283,7 @@ mod tests {
                 utime,
                 ..Default::default()
             },
+            raw: None,
         }
     }
 

@@ -23,6 +23,7 @@ pub mod model;
 pub mod monitor;
 pub mod ort_lib;
 pub mod pipeline;
+pub mod record;
 pub mod recycle;
 pub mod replay;
 pub mod schedule;

@@ -3,6 +3,7 @@
 //! period, and a prompt stop on SIGINT/SIGTERM: the stop request wakes a tick that waits for
 //! its deadline, and the receive thread is given at most [`RECEIVER_JOIN_TIMEOUT`].
 
+use std::path::Path;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -16,6 +17,7 @@ use crate::error::DaemonError;
 use crate::input::{InputCounters, InputCounts, InputDecoder};
 use crate::monitor::fill_monitor_stats;
 use crate::pipeline::{Models, Pipeline, TickContext, TickCounts};
+use crate::record::{RecordSummary, RecordingSink};
 use crate::schedule::Schedule;
 use crate::sink::OutputSink;
 use crate::stop::StopSignal;
@@ -32,6 +34,8 @@ pub struct RunReport {
     pub ticks: TickCounts,
     /// Deadline misses.
     pub deadline_misses: u64,
+    /// The run's record, if one was written.
+    pub record: Option<RecordSummary>,
 }
 
 /// Refuse a multicast URL with a TTL above 0 unless the config allows it.
@@ -109,14 +113,20 @@ impl TickLoop<'_> {
         let mut stats = MonitorStats::default();
         let mut stats_buf = Vec::with_capacity(256);
         let mut overruns = 0;
+        // The last tick that drained the hand-over: a message that reached it only afterwards
+        // is stamped after that tick (`InputMsg::stamp_after`), so whichever tick takes a
+        // message, a replay of the record gives it to the same one.
+        let mut drained_at_us = start_us - period_us;
         while let Some(start) = schedule.wait_or_stop(self.clock, self.stop) {
             if end_us.is_some_and(|end| start.scheduled_us >= end) {
                 break;
             }
             telemetry.record_jitter(start.actual_us - start.scheduled_us);
-            for msg in self.handover.drain() {
+            for mut msg in self.handover.drain() {
+                msg.stamp_after(drained_at_us);
                 self.pipeline.push_input(msg);
             }
+            drained_at_us = start.scheduled_us;
             let ctx = TickContext {
                 tick: start.tick,
                 now_us: start.scheduled_us,
@@ -153,11 +163,12 @@ impl TickLoop<'_> {
     }
 }
 
-/// Run live until `stop`.
+/// Run live until `stop`; with `record`, write the run's record there ([`crate::record`]).
 pub fn run_live(
     config: &Config,
     models: Models,
     stop: Arc<StopSignal>,
+    record: Option<&Path>,
 ) -> Result<RunReport, DaemonError> {
     let clock = Arc::new(MonotonicClock::new());
     let counters = Arc::new(InputCounters::default());
@@ -169,8 +180,18 @@ pub fn run_live(
     );
     let mut pipeline = Pipeline::new(config, models)?;
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
-    let mut sink = LcmSink::new()?;
-    let receiver = spawn_receiver(decoder, handover.clone(), clock.clone(), stop.clone())?;
+    let lcm_sink = LcmSink::new()?;
+    let mut sink = match record {
+        Some(path) => LiveSink::Recording(RecordingSink::create(lcm_sink, path, config)?),
+        None => LiveSink::Bus(lcm_sink),
+    };
+    let receiver = spawn_receiver(
+        decoder,
+        handover.clone(),
+        clock.clone(),
+        stop.clone(),
+        record.is_some(),
+    )?;
 
     let period_us = config.period_us();
     let start_us = (clock.now_us() / period_us + 1) * period_us;
@@ -188,15 +209,44 @@ pub fn run_live(
         clock: &*clock,
         stop: &stop,
     }
-    .run(start_us, None, &mut sink, &mut telemetry);
+    .run(start_us, None, sink.as_dyn(), &mut telemetry);
     stop.request();
     join_bounded(receiver, RECEIVER_JOIN_TIMEOUT);
+    let record = match sink {
+        LiveSink::Recording(r) => {
+            let (_, summary) = r.finish()?;
+            if summary.dropped > 0 {
+                tracing::warn!(
+                    dropped = summary.dropped,
+                    "the record is incomplete (its writer fell behind): a replay of it will not reproduce the run"
+                );
+            }
+            Some(summary)
+        }
+        LiveSink::Bus(_) => None,
+    };
     Ok(RunReport {
         telemetry,
         input: counters.snapshot(),
         ticks: pipeline.counts(),
         deadline_misses: totals.deadline_misses,
+        record,
     })
+}
+
+/// The live outputs: the bus, or the bus and the run's record.
+enum LiveSink {
+    Bus(LcmSink),
+    Recording(RecordingSink<LcmSink>),
+}
+
+impl LiveSink {
+    fn as_dyn(&mut self) -> &mut dyn OutputSink {
+        match self {
+            LiveSink::Bus(s) => s,
+            LiveSink::Recording(s) => s,
+        }
+    }
 }
 
 /// Join `thread` if it ends within `timeout`; otherwise leave it running (detached).

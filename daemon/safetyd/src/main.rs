@@ -31,6 +31,10 @@ enum Command {
         /// TOML configuration file.
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// Record the run: every input the ticks took (with the receive stamps they used) and
+        /// every output, as an LCM log; `replay --in` it to reproduce the run byte for byte.
+        #[arg(long, value_name = "FILE.lcmlog")]
+        record: Option<PathBuf>,
     },
     /// Print the full default configuration as TOML.
     PrintConfig,
@@ -95,6 +99,12 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
             r.input.kernel_dropped,
             r.ticks.fail_safe_entries
         ));
+        if let Some(rec) = r.record {
+            say(&format!(
+                "record: {} events written, {} dropped",
+                rec.events, rec.dropped
+            ));
+        }
     }
     let dir = &config.telemetry.histogram_dir;
     if !dir.as_os_str().is_empty() {
@@ -113,7 +123,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             say(Config::default().to_toml().trim_end());
             Ok(())
         }
-        Command::Run { config } => {
+        Command::Run { config, record } => {
             let p = prepare(config.as_deref())?;
             let cfg = &p.config.config;
             if std::env::var_os("LCM_DEFAULT_URL").is_none() {
@@ -122,7 +132,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             }
             check_bus_policy(&gvf_safetyd::bus::current_url(), cfg)?;
             let stop = install_stop_handler()?;
-            let report = run_live(cfg, p.models, stop)?;
+            let report = run_live(cfg, p.models, stop, record.as_deref())?;
             finish(cfg, &report.telemetry, Some(&report));
             Ok(())
         }

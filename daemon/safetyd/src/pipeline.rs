@@ -479,6 +479,9 @@ impl Pipeline {
             t = n;
         };
         self.latch.process(now_us, &mut self.latch_out);
+        for t in self.latch_out.taken_raw.drain(..) {
+            sink.record_input(t.recv_us, t.class, t.data);
+        }
         lap(telemetry, Stage::Latch);
         self.stage_perception(now_us);
         lap(telemetry, Stage::Perception);

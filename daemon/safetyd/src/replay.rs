@@ -7,8 +7,10 @@
 //! replay resumes at the next event (so a bogus far-future stamp cannot make it run for ever).
 //!
 //! Anchor: if the input holds the daemon's own `ACC_COMMAND`s (a log recorded from a live run),
-//! the first one fixes the tick grid and tick number, so the replay reproduces that run's ticks
-//! (record == resim); otherwise the first input event's time is tick 0.
+//! the first one fixes the tick grid and tick number, and between the first and the last of
+//! them only the ticks that have one run: a slot the live run skipped (a deadline miss) is
+//! skipped again, so the replay reproduces that run's ticks (record == resim, exact for the
+//! daemon's own record, [`crate::record`]); otherwise the first input event's time is tick 0.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -42,7 +44,7 @@ pub struct ReplayOptions {
 }
 
 /// Where the replay's tick grid starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Anchor {
     /// Time of the first tick, µs.
     pub start_us: i64,
@@ -50,6 +52,25 @@ pub struct Anchor {
     pub tick: i64,
     /// Time of the last event of the log, µs.
     pub last_us: i64,
+    /// Tick numbers of the log's `ACC_COMMAND`s, ascending (empty: no commands).
+    pub ran_ticks: Vec<i64>,
+}
+
+impl Anchor {
+    /// Whether tick `tick` ran in the recorded run (always, outside its commands' span).
+    /// `cursor` walks `ran_ticks` as the replay's ticks ascend.
+    fn ran(&self, tick: i64, cursor: &mut usize) -> bool {
+        let (Some(&first), Some(&last)) = (self.ran_ticks.first(), self.ran_ticks.last()) else {
+            return true;
+        };
+        if tick < first || tick > last {
+            return true;
+        }
+        while self.ran_ticks.get(*cursor).is_some_and(|&t| t < tick) {
+            *cursor += 1;
+        }
+        self.ran_ticks.get(*cursor) == Some(&tick)
+    }
 }
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> DaemonError {
@@ -70,12 +91,14 @@ pub fn find_anchor(
     let mut ev = LogEvent::default();
     let mut first_input: Option<i64> = None;
     let mut first_cmd: Option<(i64, i64)> = None;
+    let mut ran_ticks = Vec::new();
     let mut last_us = i64::MIN;
     while reader.next_into(&mut ev).map_err(|e| file_err(path, e))? {
         last_us = last_us.max(ev.utime);
-        if first_cmd.is_none() && ev.channel == config.bus.acc_command_channel {
+        if ev.channel == config.bus.acc_command_channel {
             if let Ok(cmd) = AccCommand::decode(&ev.data) {
-                first_cmd = Some((cmd.utime, cmd.tick));
+                first_cmd.get_or_insert((cmd.utime, cmd.tick));
+                ran_ticks.push(cmd.tick);
             }
         }
         if first_input.is_none()
@@ -88,15 +111,21 @@ pub fn find_anchor(
         }
     }
     Ok(match (first_cmd, first_input) {
-        (Some((start_us, tick)), _) => Some(Anchor {
-            start_us,
-            tick,
-            last_us,
-        }),
+        (Some((start_us, tick)), _) => {
+            ran_ticks.sort_unstable();
+            ran_ticks.dedup();
+            Some(Anchor {
+                start_us,
+                tick,
+                last_us,
+                ran_ticks,
+            })
+        }
         (None, Some(start_us)) => Some(Anchor {
             start_us,
             tick: 0,
             last_us,
+            ran_ticks,
         }),
         (None, None) => None,
     })
@@ -120,7 +149,7 @@ pub fn run_replay(
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut telemetry = Telemetry::new();
     let mut misses = 0;
-    if let Some(anchor) = anchor {
+    if let Some(anchor) = &anchor {
         let clock = MockClock::new(anchor.start_us);
         let late_us = (config.tick.late_threshold_ms * 1e3).round() as i64;
         let mut schedule = Schedule::new(anchor.start_us, config.period_us(), anchor.tick, late_us);
@@ -133,6 +162,7 @@ pub fn run_replay(
         let max_gap_us = (config.tick.replay_max_gap_s * 1e6).round() as i64;
         // Time of the last event fed in (events are received at their log time).
         let mut last_fed_us = anchor.start_us;
+        let mut ran_cursor = 0;
         while !stop.is_requested() {
             let next = schedule.next_deadline_us();
             if !have_ev {
@@ -148,6 +178,10 @@ pub fn run_replay(
             }
             let start = schedule.wait(&clock);
             let now_us = start.scheduled_us;
+            if !anchor.ran(start.tick, &mut ran_cursor) {
+                // A slot the recorded run skipped: its inputs wait for the next tick, as live.
+                continue;
+            }
             while have_ev && ev.utime <= now_us {
                 if let Some(msg) = decoder.decode(&ev.channel, &ev.data, ev.utime) {
                     pipeline.push_input(msg);
@@ -186,5 +220,29 @@ pub fn run_replay(
         input: counters.snapshot(),
         ticks: pipeline.counts(),
         deadline_misses: misses,
+        record: None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_recorded_ticks_run_inside_the_commands_span() {
+        let a = Anchor {
+            start_us: 0,
+            tick: 5,
+            last_us: 0,
+            ran_ticks: vec![5, 6, 8, 9],
+        };
+        let mut cursor = 0;
+        let ran: Vec<i64> = (3..12).filter(|&t| a.ran(t, &mut cursor)).collect();
+        assert_eq!(ran, vec![3, 4, 5, 6, 8, 9, 10, 11]);
+        let none = Anchor {
+            ran_ticks: vec![],
+            ..a
+        };
+        assert!((0..4).all(|t| none.ran(t, &mut 0)));
+    }
 }
