@@ -58,6 +58,10 @@ pub struct TickConfig {
     /// Replay: when the log is silent for longer than this, stop ticking and resume at the
     /// next event (bounds the output of a log with a bogus far-future stamp), s.
     pub replay_max_gap_s: f64,
+    /// Live: this long before each deadline, when the loop is idle that long, run the models
+    /// once on the last features with the results thrown away, so the tick starts with warm
+    /// caches (ms; 0 = off). Outputs do not change.
+    pub warm_up_lead_ms: f64,
 }
 
 /// `[bus]`
@@ -192,6 +196,7 @@ impl Default for TickConfig {
             future_tolerance_ms: 500.0,
             max_points_per_cloud: 262_144,
             replay_max_gap_s: 5.0,
+            warm_up_lead_ms: 1.0,
         }
     }
 }
@@ -427,6 +432,11 @@ impl Config {
                 "tick.input_queue_max_points",
                 "must be >= tick.max_points_per_cloud".into(),
             );
+        }
+        if !(self.tick.warm_up_lead_ms.is_finite()
+            && (0.0..=1000.0).contains(&self.tick.warm_up_lead_ms))
+        {
+            return bad("tick.warm_up_lead_ms", "must be in [0, 1000]".into());
         }
         if !positive(self.tick.replay_max_gap_s) {
             return bad("tick.replay_max_gap_s", "must be > 0".into());

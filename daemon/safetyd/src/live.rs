@@ -117,7 +117,21 @@ impl TickLoop<'_> {
         // is stamped after that tick (`InputMsg::stamp_after`), so whichever tick takes a
         // message, a replay of the record gives it to the same one.
         let mut drained_at_us = start_us - period_us;
-        while let Some(start) = schedule.wait_or_stop(self.clock, self.stop) {
+        let warm_up_lead_us = (config.tick.warm_up_lead_ms * 1e3).round() as i64;
+        loop {
+            if warm_up_lead_us > 0 {
+                // Timing only: this clock read decides when to warm the caches, never an output.
+                let warm_at_us = schedule.next_deadline_us() - warm_up_lead_us;
+                if self.clock.now_us() < warm_at_us {
+                    if self.clock.sleep_until_us_or_stop(warm_at_us, self.stop) {
+                        break;
+                    }
+                    self.pipeline.warm_up();
+                }
+            }
+            let Some(start) = schedule.wait_or_stop(self.clock, self.stop) else {
+                break;
+            };
             if end_us.is_some_and(|end| start.scheduled_us >= end) {
                 break;
             }

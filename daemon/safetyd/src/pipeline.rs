@@ -337,6 +337,21 @@ impl Pipeline {
         }
     }
 
+    /// Run the models once on the last tick's features and throw the results away: the live
+    /// loop calls this shortly before a deadline so the tick finds the models' code and
+    /// weights in cache (after 50 ms idle at 20 Hz the first inference is many times slower
+    /// than a warm one). Touches no state that feeds an output: the predictions go to a
+    /// scratch buffer and errors are not counted.
+    pub fn warm_up(&mut self) {
+        let mut scratch = [0.0f32; NUM_HORIZONS];
+        let f = &self.features_out;
+        let _ = self.models.front.predict(&f.front, &mut scratch);
+        let _ = self.models.rear.predict(&f.rear, &mut scratch);
+        if let Some(m) = self.models.speed.as_mut() {
+            let _ = m.predict(&f.speed, &mut scratch);
+        }
+    }
+
     fn stage_control(&mut self, now_us: i64) {
         if self.command_mps.is_none() {
             // Start from what the vehicle is doing, if known.

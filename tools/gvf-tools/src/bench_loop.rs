@@ -265,6 +265,8 @@ pub struct LoopOptions {
     pub duration_s: f64,
     /// Run cyclictest beside it.
     pub cyclictest: bool,
+    /// The daemon's pre-deadline warm-up (`tick.warm_up_lead_ms`) as configured, or off.
+    pub warm_up: bool,
 }
 
 /// One loop run; `.hgrm` files and cyclictest's output go under `out_dir`.
@@ -274,9 +276,26 @@ pub fn run_one(
     o: &LoopOptions,
     out_dir: &Path,
 ) -> Result<LoopResult> {
-    let label = format!("{} {} Hz", o.log_label, o.rate_hz);
-    let dir = out_dir.join(format!("loop-{}-{}hz", o.log_label, o.rate_hz));
+    let (label, dir) = if o.warm_up {
+        (
+            format!("{} {} Hz", o.log_label, o.rate_hz),
+            out_dir.join(format!("loop-{}-{}hz", o.log_label, o.rate_hz)),
+        )
+    } else {
+        (
+            format!(
+                "{} {} Hz, {}",
+                o.log_label,
+                o.rate_hz,
+                crate::cmd_bench::NO_WARM_UP
+            ),
+            out_dir.join(format!("loop-{}-{}hz-no-warm-up", o.log_label, o.rate_hz)),
+        )
+    };
     let mut config: Config = daemon_config(models, o.rate_hz, o.lidar);
+    if !o.warm_up {
+        config.tick.warm_up_lead_ms = 0.0;
+    }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);
     if let Err((f, why)) = config.validate() {

@@ -66,6 +66,10 @@ pub struct BenchArgs {
     /// Skip cyclictest beside the loop (not for the record).
     #[arg(long)]
     pub no_cyclictest: bool,
+    /// Loop: after each run, the same run with the pre-deadline warm-up off
+    /// (`tick.warm_up_lead_ms = 0`), for the comparison.
+    #[arg(long)]
+    pub compare_warm_up: bool,
 }
 
 fn sibling_bin(name: &str) -> Result<PathBuf> {
@@ -134,6 +138,9 @@ fn stages(a: &BenchArgs) -> Result<()> {
     save(a, "stages", m, r)
 }
 
+/// Label suffix of a loop run with the pre-deadline warm-up off.
+pub const NO_WARM_UP: &str = "no warm-up";
+
 fn loops(a: &BenchArgs) -> Result<()> {
     need_logs(a)?;
     let m = machine();
@@ -146,15 +153,23 @@ fn loops(a: &BenchArgs) -> Result<()> {
         ("lidar", &a.lidar_log, true),
     ] {
         for &rate in &a.rates {
-            let o = bench_loop::LoopOptions {
-                log_label: label.into(),
-                log: log.clone(),
-                lidar,
-                rate_hz: rate,
-                duration_s: duration(a),
-                cyclictest: !a.no_cyclictest,
+            let variants: &[bool] = if a.compare_warm_up {
+                &[true, false]
+            } else {
+                &[true]
             };
-            all.push(bench_loop::run_one(&env, &models, &o, &a.out_dir)?);
+            for &warm_up in variants {
+                let o = bench_loop::LoopOptions {
+                    log_label: label.into(),
+                    log: log.clone(),
+                    lidar,
+                    rate_hz: rate,
+                    duration_s: duration(a),
+                    cyclictest: !a.no_cyclictest,
+                    warm_up,
+                };
+                all.push(bench_loop::run_one(&env, &models, &o, &a.out_dir)?);
+            }
         }
     }
     save(a, "loop", m, all)
@@ -443,30 +458,34 @@ pub fn report(out_dir: &Path) -> Result<()> {
         for l in v["result"].as_array().into_iter().flatten() {
             let label = s(l, &["label"]);
             let lidar = label.starts_with("lidar");
+            // A comparison run with the daemon's warm-up off is shown, but is no target.
+            let is_target = !label.contains(NO_WARM_UP);
             let tc = &l["tick_compute_us"];
             let j = &l["jitter_us"];
             let c = &l["cyclictest"];
             let p99 = f(tc, &["p99"]).unwrap_or(f64::NAN);
             let target_us = if lidar { 1500.0 } else { 300.0 };
-            row(
-                &mut t,
-                format!("tick compute p99, {label}"),
-                format!("{p99:.0} µs"),
-                if lidar { "≤ 1.5 ms" } else { "≤ 0.3 ms" },
-                Some(p99 <= target_us),
-            );
-            let jp = f(j, &["p999"]).unwrap_or(f64::NAN);
-            let cp = f(c, &["p999_us"]);
-            row(
-                &mut t,
-                format!("wake-up jitter p99.9, {label}"),
-                format!(
-                    "{jp:.0} µs vs cyclictest {}",
-                    cp.map_or("n/a".into(), |x| format!("{x:.0} µs"))
-                ),
-                "≤ 2× cyclictest",
-                cp.map(|x| jp <= 2.0 * x.max(1.0)),
-            );
+            if is_target {
+                row(
+                    &mut t,
+                    format!("tick compute p99, {label}"),
+                    format!("{p99:.0} µs"),
+                    if lidar { "≤ 1.5 ms" } else { "≤ 0.3 ms" },
+                    Some(p99 <= target_us),
+                );
+                let jp = f(j, &["p999"]).unwrap_or(f64::NAN);
+                let cp = f(c, &["p999_us"]);
+                row(
+                    &mut t,
+                    format!("wake-up jitter p99.9, {label}"),
+                    format!(
+                        "{jp:.0} µs vs cyclictest {}",
+                        cp.map_or("n/a".into(), |x| format!("{x:.0} µs"))
+                    ),
+                    "≤ 2× cyclictest",
+                    cp.map(|x| jp <= 2.0 * x.max(1.0)),
+                );
+            }
             let _ = writeln!(
                 d,
                 "| {label} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{}/{} | {} / {} | {} |",
