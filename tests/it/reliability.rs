@@ -759,9 +759,10 @@ fn flood_drops_the_oldest_never_the_newest() {
             let dir = TempDir::new("rel-flood");
             let cards = model_cards(&dir.join("models"));
             let mut cfg = base_config(&dir, &cards);
-            // Tiny hand-over queues: 10× the rate (10 messages per stream and tick) must
-            // overflow them. Four messages of a stream still cover 15 ms of wake-up lateness.
-            cfg.tick.input_queue_capacity = 4;
+            // Small hand-over queues: 10× the rate (10 messages per stream and tick) must
+            // overflow them. Eight messages of a stream still cover ~35 ms of wake-up lateness
+            // (a loaded CI machine showed 20 ms at p99; four messages, 15 ms, were not enough).
+            cfg.tick.input_queue_capacity = 8;
             cfg.telemetry.stats_period_s = 0.5;
             let (o, summary, rss, stopped) = flood(
                 &cfg,
