@@ -127,6 +127,18 @@ fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
     m
 }
 
+/// Up to five keys of `a` whose output is missing from `b` or differs there.
+fn differing_keys<'a>(
+    a: &'a BTreeMap<(i64, String), Vec<u8>>,
+    b: &BTreeMap<(i64, String), Vec<u8>>,
+) -> Vec<&'a (i64, String)> {
+    a.iter()
+        .filter(|(k, v)| b.get(*k) != Some(*v))
+        .map(|(k, _)| k)
+        .take(5)
+        .collect()
+}
+
 #[test]
 fn print_config_prints_the_full_default_config() {
     let out = run_with_timeout(
@@ -601,20 +613,12 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
                 "{} outputs on the bus",
                 on_bus.len()
             );
-            let not_recorded: Vec<_> = on_bus
-                .iter()
-                .filter(|(k, v)| recorded.get(*k) != Some(*v))
-                .map(|(k, _)| k)
-                .take(5)
-                .collect();
+            let not_recorded = differing_keys(&on_bus, &recorded);
             assert!(
                 not_recorded.is_empty(),
                 "bus outputs missing from the record: {not_recorded:?}"
             );
-            assert!(
-                stdout.contains("record") && stdout.contains("0 dropped"),
-                "{stdout}"
-            );
+            assert!(stdout.contains("events written, 0 dropped"), "{stdout}");
 
             // Record == resim: replaying the daemon's record reproduces every output of the
             // run, tick for tick, byte for byte.
@@ -626,12 +630,7 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
                 recorded.keys().collect::<Vec<_>>(),
                 "the replay ran other ticks than the live run"
             );
-            let differing: Vec<_> = recorded
-                .iter()
-                .filter(|(k, v)| again.get(*k) != Some(*v))
-                .map(|(k, _)| k)
-                .take(5)
-                .collect();
+            let differing = differing_keys(&recorded, &again);
             assert!(
                 differing.is_empty(),
                 "replay differs from the live run at {differing:?}"

@@ -322,17 +322,21 @@ impl Pipeline {
             .process(&self.perception_out, &ego, action, &mut self.features_out);
     }
 
-    fn stage_inference(&mut self) {
-        let p = &mut self.predictions;
-        let f = &self.features_out;
-        let mut fault = self.models.front.predict(&f.front, &mut p.front).is_err();
-        fault |= self.models.rear.predict(&f.rear, &mut p.rear).is_err();
-        match self.models.speed.as_mut() {
+    /// Run every model on `f` into `p` (all horizons; NaN speed without a speed model) and set
+    /// `p.fault` if one failed.
+    fn run_models(models: &mut Models, f: &Features, p: &mut Predictions) {
+        let mut fault = models.front.predict(&f.front, &mut p.front).is_err();
+        fault |= models.rear.predict(&f.rear, &mut p.rear).is_err();
+        match models.speed.as_mut() {
             Some(m) => fault |= m.predict(&f.speed, &mut p.speed).is_err(),
             None => p.speed = [f32::NAN; NUM_HORIZONS],
         }
         p.fault = fault;
-        if fault {
+    }
+
+    fn stage_inference(&mut self) {
+        Self::run_models(&mut self.models, &self.features_out, &mut self.predictions);
+        if self.predictions.fault {
             self.counts.model_faults += 1;
         }
     }
@@ -343,13 +347,8 @@ impl Pipeline {
     /// than a warm one). Touches no state that feeds an output: the predictions go to a
     /// scratch buffer and errors are not counted.
     pub fn warm_up(&mut self) {
-        let mut scratch = [0.0f32; NUM_HORIZONS];
-        let f = &self.features_out;
-        let _ = self.models.front.predict(&f.front, &mut scratch);
-        let _ = self.models.rear.predict(&f.rear, &mut scratch);
-        if let Some(m) = self.models.speed.as_mut() {
-            let _ = m.predict(&f.speed, &mut scratch);
-        }
+        let mut scratch = Predictions::default();
+        Self::run_models(&mut self.models, &self.features_out, &mut scratch);
     }
 
     fn stage_control(&mut self, now_us: i64) {
