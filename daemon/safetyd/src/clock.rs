@@ -1,8 +1,10 @@
 //! The tick clock: one time base (µs since the epoch) for tick times, receive stamps and
 //! deadlines. [`MonotonicClock`] anchors CLOCK_MONOTONIC to the epoch once at start, so it never
 //! jumps with wall-clock adjustments and sleeps on absolute CLOCK_MONOTONIC deadlines
-//! (`clock_nanosleep(TIMER_ABSTIME)`, no drift). [`MockClock`] is advanced by tests and by the
-//! replay driver: sleeping on it jumps straight to the deadline, nothing ever waits.
+//! (`clock_nanosleep(TIMER_ABSTIME)`, no drift); the tick loop can busy-wait the last stretch
+//! before a deadline on it (`spin_until_us`, `tick.spin_lead_ms`). [`MockClock`] is advanced
+//! by tests and by the replay driver: sleeping on it jumps straight to the deadline, nothing
+//! ever waits.
 
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
@@ -23,6 +25,11 @@ pub trait Clock: Send + Sync {
         }
         self.sleep_until_us(deadline_us);
         stop.is_requested()
+    }
+    /// Wait until `deadline_us` without giving up the CPU (the last stretch before a tick, so
+    /// the tick starts without a scheduler wake-up). Clocks that cannot spin sleep instead.
+    fn spin_until_us(&self, deadline_us: i64) {
+        self.sleep_until_us(deadline_us);
     }
 }
 
@@ -89,6 +96,13 @@ impl Clock for MonotonicClock {
             if rc != libc::EINTR {
                 return;
             }
+        }
+    }
+
+    /// Busy-waits on CLOCK_MONOTONIC (`clock_gettime` through the vDSO, no system call).
+    fn spin_until_us(&self, deadline_us: i64) {
+        while self.now_us() < deadline_us {
+            std::hint::spin_loop();
         }
     }
 
@@ -160,6 +174,21 @@ mod tests {
         let t0 = c.now_us();
         c.sleep_until_us(t0 - 1_000_000);
         assert!(c.now_us() - t0 < 50_000);
+    }
+
+    #[test]
+    fn spinning_returns_at_or_after_the_deadline_and_at_once_for_a_past_one() {
+        let c = MonotonicClock::new();
+        let deadline = c.now_us() + 2_000;
+        c.spin_until_us(deadline);
+        assert!(c.now_us() >= deadline);
+        let t0 = c.now_us();
+        c.spin_until_us(t0 - 1_000_000);
+        assert!(c.now_us() - t0 < 50_000);
+        // A mock clock cannot spin: it jumps, like its sleep.
+        let m = MockClock::new(1_000);
+        m.spin_until_us(4_000);
+        assert_eq!(m.now_us(), 4_000);
     }
 
     #[test]

@@ -62,6 +62,11 @@ pub struct TickConfig {
     /// once on the last features with the results thrown away, so the tick starts with warm
     /// caches (ms; 0 = off). Outputs do not change.
     pub warm_up_lead_ms: f64,
+    /// Live: the last stretch before each deadline the tick thread busy-waits instead of
+    /// sleeping, so the tick starts without a scheduler wake-up (ms; 0 = off; at most 10, and
+    /// never more than a quarter of the tick period). Costs that much CPU per tick; outputs do
+    /// not change.
+    pub spin_lead_ms: f64,
 }
 
 /// `[bus]`
@@ -197,6 +202,7 @@ impl Default for TickConfig {
             max_points_per_cloud: 262_144,
             replay_max_gap_s: 5.0,
             warm_up_lead_ms: 1.0,
+            spin_lead_ms: 0.5,
         }
     }
 }
@@ -352,6 +358,12 @@ impl Config {
         1.0 / self.tick.rate_hz
     }
 
+    /// The busy-wait before each deadline actually used, µs: `tick.spin_lead_ms`, at most a
+    /// quarter of the tick period.
+    pub fn spin_lead_us(&self) -> i64 {
+        ((self.tick.spin_lead_ms * 1e3).round() as i64).min(self.period_us() / 4)
+    }
+
     /// Index of `gamma` in the models' horizons.
     pub fn horizon_index(gamma: f32) -> Option<usize> {
         GAMMAS.iter().position(|g| (g - gamma).abs() < 1e-6)
@@ -437,6 +449,9 @@ impl Config {
             && (0.0..=1000.0).contains(&self.tick.warm_up_lead_ms))
         {
             return bad("tick.warm_up_lead_ms", "must be in [0, 1000]".into());
+        }
+        if !(self.tick.spin_lead_ms.is_finite() && (0.0..=10.0).contains(&self.tick.spin_lead_ms)) {
+            return bad("tick.spin_lead_ms", "must be in [0, 10]".into());
         }
         if !positive(self.tick.replay_max_gap_s) {
             return bad("tick.replay_max_gap_s", "must be > 0".into());
@@ -700,6 +715,22 @@ mod tests {
         assert_eq!(back, c);
         assert!(text.contains("beta1"));
         assert!(text.contains("radar_rear"));
+    }
+
+    #[test]
+    fn spin_lead_is_range_checked_and_at_most_a_quarter_period() {
+        let mut c = Config::default();
+        assert_eq!(c.spin_lead_us(), 500);
+        for bad_ms in [-0.1, 10.5, f64::NAN] {
+            c.tick.spin_lead_ms = bad_ms;
+            assert_eq!(c.validate().unwrap_err().0, "tick.spin_lead_ms", "{bad_ms}");
+        }
+        c.tick.spin_lead_ms = 0.5;
+        c.tick.rate_hz = 1000.0;
+        c.validate().unwrap();
+        assert_eq!(c.spin_lead_us(), 250);
+        c.tick.spin_lead_ms = 0.0;
+        assert_eq!(c.spin_lead_us(), 0);
     }
 
     #[test]

@@ -118,6 +118,7 @@ impl TickLoop<'_> {
         // message, a replay of the record gives it to the same one.
         let mut drained_at_us = start_us - period_us;
         let warm_up_lead_us = (config.tick.warm_up_lead_ms * 1e3).round() as i64;
+        let spin_lead_us = config.spin_lead_us();
         loop {
             if warm_up_lead_us > 0 {
                 // Timing only: this clock read decides when to warm the caches, never an output.
@@ -128,6 +129,18 @@ impl TickLoop<'_> {
                     }
                     self.pipeline.warm_up();
                 }
+            }
+            if spin_lead_us > 0 {
+                // Timing only, like the warm-up: sleep to the last stretch, then spin to the
+                // deadline so the tick starts on a thread that is already running.
+                let deadline_us = schedule.next_deadline_us();
+                let spin_at_us = deadline_us - spin_lead_us;
+                if self.clock.now_us() < spin_at_us
+                    && self.clock.sleep_until_us_or_stop(spin_at_us, self.stop)
+                {
+                    break;
+                }
+                self.clock.spin_until_us(deadline_us);
             }
             let Some(start) = schedule.wait_or_stop(self.clock, self.stop) else {
                 break;

@@ -265,8 +265,30 @@ pub struct LoopOptions {
     pub duration_s: f64,
     /// Run cyclictest beside it.
     pub cyclictest: bool,
-    /// The daemon's pre-deadline warm-up (`tick.warm_up_lead_ms`) as configured, or off.
-    pub warm_up: bool,
+    /// The daemon's loop as configured, or with one of its timing aids off.
+    pub variant: LoopVariant,
+}
+
+/// Which timing aids of the tick loop a run uses (none of them changes an output).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopVariant {
+    /// The daemon's configuration (pre-deadline warm-up and busy-wait as configured).
+    AsConfigured,
+    /// `tick.warm_up_lead_ms = 0`.
+    NoWarmUp,
+    /// `tick.spin_lead_ms = 0`.
+    NoSpin,
+}
+
+impl LoopVariant {
+    /// Label suffix and directory suffix of a comparison run; `None` for the daemon's own.
+    pub fn suffix(self) -> Option<(&'static str, &'static str)> {
+        match self {
+            LoopVariant::AsConfigured => None,
+            LoopVariant::NoWarmUp => Some((crate::cmd_bench::NO_WARM_UP, "no-warm-up")),
+            LoopVariant::NoSpin => Some((crate::cmd_bench::NO_SPIN, "no-spin")),
+        }
+    }
 }
 
 /// One loop run; `.hgrm` files and cyclictest's output go under `out_dir`.
@@ -276,25 +298,21 @@ pub fn run_one(
     o: &LoopOptions,
     out_dir: &Path,
 ) -> Result<LoopResult> {
-    let (label, dir) = if o.warm_up {
-        (
+    let (label, dir) = match o.variant.suffix() {
+        None => (
             format!("{} {} Hz", o.log_label, o.rate_hz),
             out_dir.join(format!("loop-{}-{}hz", o.log_label, o.rate_hz)),
-        )
-    } else {
-        (
-            format!(
-                "{} {} Hz, {}",
-                o.log_label,
-                o.rate_hz,
-                crate::cmd_bench::NO_WARM_UP
-            ),
-            out_dir.join(format!("loop-{}-{}hz-no-warm-up", o.log_label, o.rate_hz)),
-        )
+        ),
+        Some((label, dir)) => (
+            format!("{} {} Hz, {label}", o.log_label, o.rate_hz),
+            out_dir.join(format!("loop-{}-{}hz-{dir}", o.log_label, o.rate_hz)),
+        ),
     };
     let mut config: Config = daemon_config(models, o.rate_hz, o.lidar);
-    if !o.warm_up {
-        config.tick.warm_up_lead_ms = 0.0;
+    match o.variant {
+        LoopVariant::AsConfigured => {}
+        LoopVariant::NoWarmUp => config.tick.warm_up_lead_ms = 0.0,
+        LoopVariant::NoSpin => config.tick.spin_lead_ms = 0.0,
     }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);

@@ -70,6 +70,10 @@ pub struct BenchArgs {
     /// (`tick.warm_up_lead_ms = 0`), for the comparison.
     #[arg(long)]
     pub compare_warm_up: bool,
+    /// Loop: after each run, the same run with the pre-deadline busy-wait off
+    /// (`tick.spin_lead_ms = 0`), for the comparison.
+    #[arg(long)]
+    pub compare_spin: bool,
 }
 
 fn sibling_bin(name: &str) -> Result<PathBuf> {
@@ -140,6 +144,8 @@ fn stages(a: &BenchArgs) -> Result<()> {
 
 /// Label suffix of a loop run with the pre-deadline warm-up off.
 pub const NO_WARM_UP: &str = "no warm-up";
+/// Label suffix of a loop run with the pre-deadline busy-wait off.
+pub const NO_SPIN: &str = "no spin";
 
 fn loops(a: &BenchArgs) -> Result<()> {
     need_logs(a)?;
@@ -153,12 +159,14 @@ fn loops(a: &BenchArgs) -> Result<()> {
         ("lidar", &a.lidar_log, true),
     ] {
         for &rate in &a.rates {
-            let variants: &[bool] = if a.compare_warm_up {
-                &[true, false]
-            } else {
-                &[true]
-            };
-            for &warm_up in variants {
+            let mut variants = vec![bench_loop::LoopVariant::AsConfigured];
+            if a.compare_warm_up {
+                variants.push(bench_loop::LoopVariant::NoWarmUp);
+            }
+            if a.compare_spin {
+                variants.push(bench_loop::LoopVariant::NoSpin);
+            }
+            for variant in variants {
                 let o = bench_loop::LoopOptions {
                     log_label: label.into(),
                     log: log.clone(),
@@ -166,7 +174,7 @@ fn loops(a: &BenchArgs) -> Result<()> {
                     rate_hz: rate,
                     duration_s: duration(a),
                     cyclictest: !a.no_cyclictest,
-                    warm_up,
+                    variant,
                 };
                 all.push(bench_loop::run_one(&env, &models, &o, &a.out_dir)?);
             }
@@ -458,8 +466,9 @@ pub fn report(out_dir: &Path) -> Result<()> {
         for l in v["result"].as_array().into_iter().flatten() {
             let label = s(l, &["label"]);
             let lidar = label.starts_with("lidar");
-            // A comparison run with the daemon's warm-up off is shown, but is no target.
-            let is_target = !label.contains(NO_WARM_UP);
+            // A comparison run with one of the daemon's timing aids off is shown, but is no
+            // target.
+            let is_target = !label.contains(NO_WARM_UP) && !label.contains(NO_SPIN);
             let tc = &l["tick_compute_us"];
             let j = &l["jitter_us"];
             let c = &l["cyclictest"];
