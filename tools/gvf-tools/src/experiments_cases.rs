@@ -67,6 +67,19 @@ pub const GRID_SPEEDS_KMH: [f64; 6] = [30.0, 50.0, 70.0, 90.0, 110.0, 130.0];
 pub const GRID_DECELS_MPS2: [f64; 4] = [2.0, 4.5, 7.0, 9.0];
 pub const REAR_DRIVERS: [&str; 3] = ["attentive", "slow", "tailgating"];
 
+/// Grid: the lead starts braking at this time, s.
+pub const GRID_BRAKE_AT_S: f64 = 10.0;
+/// Grid: the lead stands this long before it drives off again, s.
+pub const GRID_HOLD_S: f64 = 10.0;
+
+/// Length of a grid episode, s: until the lead (braking at `decel_mps2` from `speed_mps`) has
+/// stood for its whole hold, plus 5 s, and at least 35 s. Every controller's stop behind the
+/// lead, and what the rear driver does about it, is then inside the episode (a fixed 35 s ended
+/// the 130 km/h, 2 m/s² cases 7 s after the lead stopped, before some egos had).
+pub fn grid_duration_s(speed_mps: f64, decel_mps2: f64) -> f64 {
+    (GRID_BRAKE_AT_S + speed_mps / decel_mps2 + GRID_HOLD_S + 5.0).max(35.0)
+}
+
 /// All cases. `reduced` keeps a few (for CI); `seeds` per case.
 pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
     let seed_list: Vec<u64> = (1..=seeds.max(1)).collect();
@@ -107,11 +120,12 @@ pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
                         kv("lead_speed_mps", v),
                         kv("lead_gap_m", 4.0 + 3.0 * v),
                         kv("lead_decel_mps2", decel),
-                        kv("lead_brake_time_s", 10.0),
+                        kv("lead_brake_time_s", GRID_BRAKE_AT_S),
+                        kv("lead_hold_s", GRID_HOLD_S),
                         kv("rear_speed_mps", v),
                         kv("rear_desired_speed_mps", v * 1.05),
                         ("rear_driver".to_string(), driver.to_string()),
-                        kv("duration_s", 35.0),
+                        kv("duration_s", grid_duration_s(v, decel)),
                     ],
                     seeds: seed_list.clone(),
                     ego_kmh: v_kmh,
@@ -167,5 +181,30 @@ mod tests {
             c.spec().unwrap();
         }
         assert!(build_cases(true, 1).len() < 10);
+    }
+
+    #[test]
+    fn grid_episodes_outlast_the_lead_stop_and_hold() {
+        // 130 km/h, 2 m/s²: the lead stops 18.1 s after it starts braking at 10 s.
+        let v = kmh(130.0);
+        assert!((grid_duration_s(v, 2.0) - (10.0 + v / 2.0 + 10.0 + 5.0)).abs() < 1e-9);
+        assert!(grid_duration_s(v, 2.0) > 43.0);
+        // Short stops keep the 35 s floor.
+        assert_eq!(grid_duration_s(kmh(30.0), 9.0), 35.0);
+        for c in build_cases(false, 1)
+            .iter()
+            .filter(|c| c.group == CaseGroup::Grid)
+        {
+            let d: f64 = c
+                .params
+                .iter()
+                .find(|(k, _)| k == "duration_s")
+                .unwrap()
+                .1
+                .parse()
+                .unwrap();
+            let stop_s = GRID_BRAKE_AT_S + kmh(c.ego_kmh) / c.lead_decel_mps2;
+            assert!(d >= stop_s + GRID_HOLD_S, "{}: {d} s", c.id);
+        }
     }
 }
