@@ -281,13 +281,24 @@ pub enum LoopVariant {
 }
 
 impl LoopVariant {
+    /// The comparison variants (every one but the daemon's own).
+    pub const COMPARISONS: [LoopVariant; 2] = [LoopVariant::NoWarmUp, LoopVariant::NoSpin];
+
     /// Label suffix and directory suffix of a comparison run; `None` for the daemon's own.
     pub fn suffix(self) -> Option<(&'static str, &'static str)> {
         match self {
             LoopVariant::AsConfigured => None,
-            LoopVariant::NoWarmUp => Some((crate::cmd_bench::NO_WARM_UP, "no-warm-up")),
-            LoopVariant::NoSpin => Some((crate::cmd_bench::NO_SPIN, "no-spin")),
+            LoopVariant::NoWarmUp => Some(("no warm-up", "no-warm-up")),
+            LoopVariant::NoSpin => Some(("no spin", "no-spin")),
         }
+    }
+
+    /// Whether a run label (as [`run_one`] writes it) is a comparison run's.
+    pub fn is_comparison_label(label: &str) -> bool {
+        Self::COMPARISONS
+            .iter()
+            .filter_map(|v| v.suffix())
+            .any(|(suffix, _)| label.contains(suffix))
     }
 }
 

@@ -142,11 +142,6 @@ fn stages(a: &BenchArgs) -> Result<()> {
     save(a, "stages", m, r)
 }
 
-/// Label suffix of a loop run with the pre-deadline warm-up off.
-pub const NO_WARM_UP: &str = "no warm-up";
-/// Label suffix of a loop run with the pre-deadline busy-wait off.
-pub const NO_SPIN: &str = "no spin";
-
 fn loops(a: &BenchArgs) -> Result<()> {
     need_logs(a)?;
     let m = machine();
@@ -468,7 +463,7 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let lidar = label.starts_with("lidar");
             // A comparison run with one of the daemon's timing aids off is shown, but is no
             // target.
-            let is_target = !label.contains(NO_WARM_UP) && !label.contains(NO_SPIN);
+            let is_target = !bench_loop::LoopVariant::is_comparison_label(&label);
             let tc = &l["tick_compute_us"];
             let j = &l["jitter_us"];
             let c = &l["cyclictest"];
