@@ -43,9 +43,15 @@ pub struct TrainArgs {
     /// Polyak rate of the target network (1 = no target network).
     #[arg(long, default_value_t = 0.005)]
     pub target_tau: f64,
-    /// Target and behaviour policy sigma (m/s per step).
+    /// Behaviour policy sigma: the Wiener walk's step, m/s per step (and the target policy's,
+    /// unless `--target-sigma` is given).
     #[arg(long, default_value_t = 0.5)]
     pub sigma: f32,
+    /// Target policy sigma, m/s per step: the question's "keep doing what I'm doing" spread
+    /// (default: `--sigma`). The TD target samples `a' ~ N(a, target_sigma^2)`, so the
+    /// behaviour may explore more widely than the question asks.
+    #[arg(long)]
+    pub target_sigma: Option<f32>,
     /// Behaviour policy: probability per step of a uniform random action.
     #[arg(long, default_value_t = 0.01)]
     pub reset_prob: f32,
@@ -90,7 +96,7 @@ impl ProgressSink for Bar {
 fn command_line(a: &TrainArgs, steps: u64) -> String {
     let mut s = format!(
         "gvf-tools train --cumulant {} --out {} --steps {steps} --seed {} --hidden {} --batch {} \
-         --replay {} --lr {} --target-tau {} --sigma {} --reset-prob {} --max-action {} \
+         --replay {} --lr {} --target-tau {} --sigma {}{} --reset-prob {} --max-action {} \
          --validation-episodes {} --eval-every {}",
         a.cumulant,
         a.out.display(),
@@ -105,6 +111,8 @@ fn command_line(a: &TrainArgs, steps: u64) -> String {
         a.lr,
         a.target_tau,
         a.sigma,
+        a.target_sigma
+            .map_or_else(String::new, |t| format!(" --target-sigma {t}")),
         a.reset_prob,
         a.max_action,
         a.validation_episodes,
@@ -136,7 +144,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     cfg.eval_every = a.eval_every;
     cfg.warmup = cfg.warmup.min(cfg.replay_capacity);
     let target = TargetPolicyParams {
-        sigma_mps: a.sigma,
+        sigma_mps: a.target_sigma.unwrap_or(a.sigma),
         min_action_mps: 0.0,
         max_action_mps: a.max_action,
     };
