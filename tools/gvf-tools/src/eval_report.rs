@@ -49,7 +49,7 @@ impl Row {
                 ("corr", s.corr),
                 ("auc", s.auc),
                 ("auc_safe_now", s.auc_safe_now),
-                ("auc_sustained", s.auc_sustained),
+                ("auc_true_gap", s.auc_true_gap),
                 ("lead_s", s.lead_s),
             ] {
                 if let Some(v) = v {
@@ -89,13 +89,19 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
                 ));
             }
             if r.cumulant != Cumulant::Speed {
-                if let Some(a) = s.auc {
-                    let sustained = s.auc_sustained.map_or(String::new(), |v| {
-                        format!(" (labels without one-step box occupancies: {v:.4})")
+                // "Unsafe within the horizon" means a vehicle inside the box (the simulator's
+                // true gap); the AUC against the measured cumulant, which also counts single
+                // scans of clutter in the box, is shown beside it.
+                if let Some(a) = s.auc_true_gap {
+                    let measured = s.auc.map_or(String::new(), |v| {
+                        format!(" (labels from the measured cumulant: {v:.4})")
                     });
                     out.push((
-                        format!("{name} AUC at gamma {} >= 0.95", s.gamma),
-                        format!("{a:.4}{sustained}"),
+                        format!(
+                            "{name} AUC (vehicle in the box) at gamma {} >= 0.95",
+                            s.gamma
+                        ),
+                        format!("{a:.4}{measured}"),
                         a >= 0.95,
                     ));
                 }
@@ -123,7 +129,7 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
 
 fn markdown_table(rows: &[Row]) -> String {
     let mut s = String::new();
-    s.push_str("| model | case | episodes | gamma | n | RMSE | corr | AUC | AUC (safe now) | AUC (no 1-step occupancies) | lead (s) | events |\n");
+    s.push_str("| model | case | episodes | gamma | n | RMSE | corr | AUC | AUC (safe now) | AUC (true gap) | lead (s) | events |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         for g in &r.stats {
@@ -139,7 +145,7 @@ fn markdown_table(rows: &[Row]) -> String {
                 opt(g.corr, 3),
                 opt(g.auc, 3),
                 opt(g.auc_safe_now, 3),
-                opt(g.auc_sustained, 3),
+                opt(g.auc_true_gap, 3),
                 opt(g.lead_s, 2),
                 g.lead_events
             );
@@ -164,7 +170,7 @@ pub fn write_reports(
     _models: &[Loaded],
 ) -> Result<String> {
     let mut csv = String::from(
-        "model,case,episodes,gamma,n,rmse,corr,auc,auc_safe_now,auc_sustained,lead_s,lead_events\n",
+        "model,case,episodes,gamma,n,rmse,corr,auc,auc_safe_now,auc_true_gap,lead_s,lead_events\n",
     );
     let mut text = String::new();
     let _ = writeln!(
@@ -186,7 +192,7 @@ pub fn write_reports(
                 g.corr.map_or(String::new(), |v| v.to_string()),
                 g.auc.map_or(String::new(), |v| v.to_string()),
                 g.auc_safe_now.map_or(String::new(), |v| v.to_string()),
-                g.auc_sustained.map_or(String::new(), |v| v.to_string()),
+                g.auc_true_gap.map_or(String::new(), |v| v.to_string()),
                 g.lead_s.map_or(String::new(), |v| v.to_string()),
                 g.lead_events
             );
@@ -227,13 +233,13 @@ pub fn write_reports(
 pub fn write_readme(path: &Path, rows: &[Row], models: &[Loaded], args: &EvalArgs) -> Result<()> {
     let mut s = String::from("# Shipped GVF models\n\n");
     s.push_str("Trained by `gvf-tools train` (TD(0) with experience replay, paper Algorithm 1) in the project's own simulator; evaluated by `gvf-tools eval-predictions`. Each `NAME.onnx` (ir 8, opset 17, input `features` [N, F], output `predictions` [N, 3] for gamma 0.95, 0.975, 0.983) has its card `NAME.card.json` (schema, sha256, policies, training command, metrics).\n\n");
-    let _ = writeln!(s, "Evaluated {} (UTC) with `gvf-tools eval-predictions --models {} --out {} --episodes {} --seed {} --beta {}`.\n", utc_now(), args.models.display(), args.out.display(), args.episodes, args.seed, args.beta);
-    s.push_str("## Models\n\n| model | feature schema | steps | transitions | seed | train wall (s) |\n|---|---|---|---|---|---|\n");
+    let _ = writeln!(s, "Evaluated {} (UTC) with `gvf-tools eval-predictions --models {} --out {} --episodes {} --seed {} --beta {} --readme {}`.\n", utc_now(), args.models.display(), args.out.display(), args.episodes, args.seed, args.beta, path.display());
+    s.push_str("## Models\n\nThe behaviour policy mu (a Wiener walk on the commanded speed with uniform resets) collects the data; the target policy pi = N(a, sigma^2) is the question each GVF answers (\"what if I keep doing what I'm doing?\"): the TD target samples a' ~ pi, so pi may spread less than mu explores. The held-out evaluation drives with pi. Sigmas are m/s per step.\n\n| model | feature schema | steps | transitions | seed | train wall (s) | mu sigma | mu reset probability | pi sigma |\n|---|---|---|---|---|---|---|---|---|\n");
     for m in models {
         let c = &m.card;
         let _ = writeln!(
             s,
-            "| {} | {} v{} ({} columns) | {} | {} | {} | {} |",
+            "| {} | {} v{} ({} columns) | {} | {} | {} | {} | {} | {} | {} |",
             c.onnx_file,
             c.feature_schema.id,
             c.feature_schema.version,
@@ -243,7 +249,10 @@ pub fn write_readme(path: &Path, rows: &[Row], models: &[Loaded], args: &EvalArg
             c.training.seed,
             c.metrics
                 .get("train.wall_s")
-                .map_or("-".into(), |v| format!("{v:.0}"))
+                .map_or("-".into(), |v| format!("{v:.0}")),
+            c.behaviour_policy.sigma_mps,
+            c.behaviour_policy.reset_probability,
+            c.target_policy.sigma_mps
         );
     }
     s.push_str("\n## Training commands\n\n");
@@ -251,6 +260,7 @@ pub fn write_readme(path: &Path, rows: &[Row], models: &[Loaded], args: &EvalArg
         let _ = writeln!(s, "```\n{}\n```\n", m.card.training.command);
     }
     s.push_str("## Targets\n\n");
+    s.push_str("\"Unsafe within the horizon\" (the AUC's label) is a vehicle inside the box within round(1/(1-gamma)) steps, from the simulator's true gaps; the AUC against labels from the measured cumulant, which also counts single radar scans of clutter or ghosts in the box that no prediction can anticipate, is shown beside it. The RMSE is against the realised return of the measured cumulant. A lead time at threshold beta is bounded by what a perfect predictor gives (shown): below 1.5 s at gamma 0.95 and 0.975 with beta 0.5.\n\n");
     s.push_str(&targets_markdown(rows, args.beta as f64));
     s.push_str("\n## All metrics\n\n");
     s.push_str(&markdown_table(rows));

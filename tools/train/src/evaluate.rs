@@ -1,7 +1,8 @@
 //! Held-out evaluation of the three GVFs in the simulator with the ego following the target
 //! policy pi: per-step records of feature rows, cumulants, perceived and true distances, then
 //! RMSE / correlation against the realised returns, ROC AUC of `prediction < beta` for "unsafe
-//! within the horizon", and the alarm lead time before a box is first occupied (after the
+//! within the horizon" (labelled once from the measured cumulant and once from the simulator's
+//! true gaps), and the alarm lead time before a box is first occupied (after the
 //! start-up second, [`LEAD_WARMUP_STEPS`]).
 
 use gvf_core::cumulant::{speed_cumulant, Cumulant};
@@ -10,9 +11,7 @@ use gvf_sim::{ScenarioSpec, World};
 
 use crate::env::{ActionPolicies, Environment, EpisodeEnd};
 use crate::error::{Result, TrainError};
-use crate::metrics::{
-    alarm_lead_steps, pearson, rmse, roc_auc, unsafe_within, without_one_step_occupancies,
-};
+use crate::metrics::{alarm_lead_steps, pearson, rmse, roc_auc, unsafe_within};
 use crate::net::GvfNet;
 use crate::returns::discounted_returns;
 use crate::sim_env::{SimEnv, EVAL_STREAM};
@@ -93,6 +92,12 @@ pub struct StepRecord {
     pub rear_next: f32,
     /// Speed cumulant at `s_{t+1}`.
     pub speed_next: f32,
+    /// The front cumulant `s_{t+1}` would have from the simulator's truth: 0 when the true lead
+    /// gap is within the front box (or on a front collision), else 1. Unlike `front_next`, no
+    /// sensor noise, clutter, ghosts or missed scans.
+    pub front_truth_next: f32,
+    /// As `front_truth_next` for the rear vehicle and the rear box.
+    pub rear_truth_next: f32,
     /// Continuation at `t+1`.
     pub continuation: f32,
     /// Ego speed at `s_t`, m/s.
@@ -175,6 +180,11 @@ pub fn run_case<P: ActionPolicies>(
                 gvf_sim::CollisionKind::Rear => rear_next = 0.0,
             }
         }
+        let (front_truth_next, rear_truth_next) = truth_cumulants(
+            env.truth().as_ref(),
+            next.front_box_length_m,
+            next.rear_box_length_m,
+        );
         let speed_next = speed_cumulant(env.world().map_or(0.0, |w| w.ego().speed_mps) as f32);
         let nan_or = |v: Option<f32>| v.unwrap_or(f32::NAN);
         steps.push(StepRecord {
@@ -188,6 +198,8 @@ pub fn run_case<P: ActionPolicies>(
             front_next,
             rear_next,
             speed_next,
+            front_truth_next,
+            rear_truth_next,
             continuation: out.continuation,
             ego_speed_mps: ego_speed,
             front_box_m: p.front_box_length_m,
@@ -215,6 +227,25 @@ pub fn run_case<P: ActionPolicies>(
     })
 }
 
+/// `(front, rear)` cumulants from the simulator's truth against the given box lengths: 0 when
+/// the vehicle's true gap is at most the box length (the rule of the `cumulant_truth` test) or
+/// it collided on that side, else 1 (also with no vehicle).
+fn truth_cumulants(
+    truth: Option<&gvf_sim::Truth>,
+    front_box_m: f32,
+    rear_box_m: f32,
+) -> (f32, f32) {
+    let Some(t) = truth else {
+        return (1.0, 1.0);
+    };
+    let inside = |gap: Option<f64>, box_m: f32| gap.is_some_and(|g| g <= f64::from(box_m));
+    let front = inside(t.lead.map(|l| l.gap_m), front_box_m)
+        || t.collision == Some(gvf_sim::CollisionKind::Front);
+    let rear = inside(t.rear.map(|r| r.gap_m), rear_box_m)
+        || t.collision == Some(gvf_sim::CollisionKind::Rear);
+    (f32::from(u8::from(!front)), f32::from(u8::from(!rear)))
+}
+
 impl EvalEpisode {
     /// Rows of one GVF, row-major.
     pub fn rows(&self, cumulant: Cumulant) -> Vec<f32> {
@@ -236,6 +267,19 @@ impl EvalEpisode {
             .map(|s| match cumulant {
                 Cumulant::Front => s.front_next,
                 Cumulant::Rear => s.rear_next,
+                Cumulant::Speed => s.speed_next,
+            })
+            .collect()
+    }
+
+    /// Cumulants from the simulator's truth (`front_truth_next` / `rear_truth_next`); the speed
+    /// cumulant is not measured, so it is its own truth.
+    pub fn truth_cumulants(&self, cumulant: Cumulant) -> Vec<f32> {
+        self.steps
+            .iter()
+            .map(|s| match cumulant {
+                Cumulant::Front => s.front_truth_next,
+                Cumulant::Rear => s.rear_truth_next,
                 Cumulant::Speed => s.speed_next,
             })
             .collect()
@@ -270,10 +314,10 @@ pub struct GammaStats {
     pub auc: Option<f64>,
     /// Same, only over steps that are safe now (anticipation proper).
     pub auc_safe_now: Option<f64>,
-    /// As `auc`, with labels from the cumulant without its isolated one-step occupancies
-    /// ([`without_one_step_occupancies`]: single scans of clutter or ghosts in the box, which
-    /// nothing can anticipate).
-    pub auc_sustained: Option<f64>,
+    /// As `auc`, with "unsafe" meaning a vehicle truly inside the box
+    /// ([`EvalEpisode::truth_cumulants`]): the measured labels also count single scans of
+    /// clutter or ghosts in the box, which no prediction can anticipate.
+    pub auc_true_gap: Option<f64>,
     /// Mean lead time of `prediction < beta` before the box is first occupied, seconds.
     pub lead_s: Option<f64>,
     /// Episodes that contributed a lead time.
@@ -289,8 +333,8 @@ struct Pool {
     label: Vec<bool>,
     score_safe: Vec<f32>,
     label_safe: Vec<bool>,
-    score_sustained: Vec<f32>,
-    label_sustained: Vec<bool>,
+    score_truth: Vec<f32>,
+    label_truth: Vec<bool>,
     leads: Vec<f64>,
 }
 
@@ -318,12 +362,8 @@ pub fn score(
         let pred = predict_episode(net, ep, cumulant)?;
         let c = ep.cumulants(cumulant);
         let cont = ep.continuations();
-        // Labels for `auc_sustained` (safety cumulants only; the same for every gamma).
-        let sustained = if safety {
-            without_one_step_occupancies(&c, ep.terminated)
-        } else {
-            Vec::new()
-        };
+        // Labels for `auc_true_gap` (safety cumulants only).
+        let truth = ep.truth_cumulants(cumulant);
         for (k, &g) in gammas.iter().enumerate() {
             let pk: Vec<f32> = pred.iter().skip(k).step_by(h).copied().collect();
             let r = discounted_returns(&c, &cont, g, tail_tolerance);
@@ -335,11 +375,11 @@ pub fn score(
                 }
             }
             if safety {
-                let labels_sustained = unsafe_within(&sustained, horizon_steps(g), ep.terminated);
-                for (t, l) in labels_sustained.iter().enumerate() {
+                let labels_truth = unsafe_within(&truth, horizon_steps(g), ep.terminated);
+                for (t, l) in labels_truth.iter().enumerate() {
                     if let Some(l) = l {
-                        pool.score_sustained.push(1.0 - pk[t]);
-                        pool.label_sustained.push(*l);
+                        pool.score_truth.push(1.0 - pk[t]);
+                        pool.label_truth.push(*l);
                     }
                 }
                 let labels = unsafe_within(&c, horizon_steps(g), ep.terminated);
@@ -387,10 +427,52 @@ pub fn score(
             corr: pearson(&p.pred, &p.ret),
             auc: roc_auc(&p.score, &p.label),
             auc_safe_now: roc_auc(&p.score_safe, &p.label_safe),
-            auc_sustained: roc_auc(&p.score_sustained, &p.label_sustained),
+            auc_true_gap: roc_auc(&p.score_truth, &p.label_truth),
             lead_s: (!p.leads.is_empty())
                 .then(|| p.leads.iter().sum::<f64>() / p.leads.len() as f64),
             lead_events: p.leads.len(),
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gvf_sim::{CollisionKind, OtherTruth, Truth};
+
+    fn other(gap_m: f64) -> OtherTruth {
+        OtherTruth {
+            vehicle_id: 1,
+            gap_m,
+            speed_mps: 0.0,
+            accel_mps2: 0.0,
+        }
+    }
+
+    fn truth(lead: Option<f64>, rear: Option<f64>, collision: Option<CollisionKind>) -> Truth {
+        Truth {
+            time_us: 0,
+            ego_position_m: 0.0,
+            ego_speed_mps: 10.0,
+            ego_accel_mps2: 0.0,
+            lead: lead.map(other),
+            rear: rear.map(other),
+            collision,
+        }
+    }
+
+    #[test]
+    fn truth_cumulants_compare_true_gaps_with_the_boxes() {
+        assert_eq!(truth_cumulants(None, 34.0, 4.0), (1.0, 1.0));
+        let t = truth(Some(30.0), Some(5.0), None);
+        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (0.0, 1.0));
+        assert_eq!(truth_cumulants(Some(&t), 29.0, 5.0), (1.0, 0.0));
+        let t = truth(None, None, None);
+        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (1.0, 1.0));
+        // A collision is unsafe on its side whatever the gap reads.
+        let t = truth(Some(80.0), Some(50.0), Some(CollisionKind::Rear));
+        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (1.0, 0.0));
+        let t = truth(Some(80.0), None, Some(CollisionKind::Front));
+        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (0.0, 1.0));
+    }
 }

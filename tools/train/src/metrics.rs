@@ -65,25 +65,6 @@ pub fn roc_auc(score: &[f32], positive: &[bool]) -> Option<f64> {
     Some((rank_sum_pos - n_pos * (n_pos + 1.0) / 2.0) / (n_pos * n_neg))
 }
 
-/// The cumulant sequence with every isolated one-step occupancy (a single 0 between 1s, e.g.
-/// one scan of clutter or a ghost return in the box) set back to 1, except a terminating
-/// collision. Labels from it ask how well the prediction anticipates occupancies that last;
-/// the evaluation reports both.
-pub fn without_one_step_occupancies(cumulant: &[f32], terminated: bool) -> Vec<f32> {
-    let n = cumulant.len();
-    let mut out = cumulant.to_vec();
-    for t in 0..n {
-        let isolated = cumulant[t] < 0.5
-            && (t == 0 || cumulant[t - 1] > 0.5)
-            && (t + 1 == n || cumulant[t + 1] > 0.5);
-        // A collision is the last step of a terminated episode: never a blip.
-        if isolated && !(terminated && t + 1 == n) {
-            out[t] = 1.0;
-        }
-    }
-    out
-}
-
 /// `labels[t]`: is the cumulant 0 (unsafe) at some step within `t+1 ..= t+horizon`
 /// (`cumulant[t]` is `c_{t+1}`)? `None` where the window runs past the episode end without
 /// containing an unsafe step (unknown).
@@ -147,23 +128,6 @@ mod tests {
         assert!(r > 0.99 && r <= 1.0);
         assert!((pearson(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]).unwrap() + 1.0).abs() < 1e-12);
         assert!(pearson(&[1.0, 1.0], &[1.0, 2.0]).is_none());
-    }
-
-    #[test]
-    fn one_step_occupancies_are_removed_but_not_collisions_or_longer_ones() {
-        let c = [1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0];
-        assert_eq!(
-            without_one_step_occupancies(&c, false),
-            vec![1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0]
-        );
-        assert_eq!(
-            without_one_step_occupancies(&c, true),
-            vec![1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0]
-        );
-        assert_eq!(
-            without_one_step_occupancies(&[0.0, 1.0], false),
-            vec![1.0, 1.0]
-        );
     }
 
     #[test]
