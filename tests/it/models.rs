@@ -204,13 +204,31 @@ fn daemon_model_runs_see_each_new_input() {
         let x = inputs(20, f, 77);
         let want = net.predict(&x).unwrap();
         let mut previous = [f32::NAN; GAMMAS.len()];
+        let mut previous_expect: &[f32] = &[];
+        let mut changes = 0;
         for (row, expect) in x.chunks(f).zip(want.chunks(GAMMAS.len())) {
             let mut got = [0.0f32; GAMMAS.len()];
             model.predict(row, &mut got).unwrap();
             assert_close(&format!("{} GvfModel", card_path.display()), expect, &got);
-            assert_ne!(got, previous, "two inputs, one output");
+            // Where the forward pass moves (a saturated model gives 1.0 within rounding for many
+            // random rows), the bound output must move with it.
+            let moved = previous_expect.is_empty()
+                || expect
+                    .iter()
+                    .zip(previous_expect)
+                    .any(|(a, b)| (a - b).abs() > 10.0 * TOL);
+            if moved {
+                assert_ne!(got, previous, "two inputs, one output");
+                changes += 1;
+            }
             previous = got;
+            previous_expect = expect;
         }
+        assert!(
+            changes >= 10,
+            "{}: only {changes} of 20 outputs differ from the one before",
+            card_path.display()
+        );
     }
 }
 
