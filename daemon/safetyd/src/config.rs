@@ -149,6 +149,9 @@ pub struct RearAlertConfig {
     pub hysteresis: f32,
     /// Minimum hold time of a raised level, ms.
     pub min_hold_ms: f64,
+    /// A level is raised only after the prediction asked for it on consecutive ticks spanning
+    /// this long, ms (0 = at once; 50 = two ticks at 20 Hz).
+    pub raise_after_ms: f64,
     /// Which prediction horizon the alert uses.
     pub gamma: f32,
 }
@@ -255,6 +258,7 @@ impl Default for RearAlertConfig {
             danger_below: 0.3,
             hysteresis: 0.1,
             min_hold_ms: 1000.0,
+            raise_after_ms: 50.0,
             gamma: GAMMAS[GAMMAS.len() - 1],
         }
     }
@@ -391,6 +395,7 @@ impl Config {
             danger_below: a.danger_below,
             hysteresis: a.hysteresis,
             min_hold_us: (a.min_hold_ms * 1e3).round() as i64,
+            raise_after_us: (a.raise_after_ms * 1e3).round() as i64,
         }
     }
 
@@ -538,6 +543,14 @@ impl Config {
             .or_else(|e| bad(&format!("controller.{}", e.field), e.reason))?;
         if Self::horizon_index(self.controller.gamma).is_none() {
             return bad("controller.gamma", format!("must be one of {GAMMAS:?}"));
+        }
+        for (field, v) in [
+            ("rear_alert.min_hold_ms", self.rear_alert.min_hold_ms),
+            ("rear_alert.raise_after_ms", self.rear_alert.raise_after_ms),
+        ] {
+            if !v.is_finite() {
+                return bad(field, format!("{v} must be finite"));
+            }
         }
         self.rear_alert_params()
             .validate()
@@ -731,6 +744,22 @@ mod tests {
         assert_eq!(c.spin_lead_us(), 250);
         c.tick.spin_lead_ms = 0.0;
         assert_eq!(c.spin_lead_us(), 0);
+    }
+
+    #[test]
+    fn rear_alert_confirmation_is_range_checked() {
+        let mut c = Config::default();
+        assert_eq!(c.rear_alert_params().raise_after_us, 50_000);
+        for bad_ms in [-1.0, 1000.5, f64::NAN, f64::INFINITY] {
+            c.rear_alert.raise_after_ms = bad_ms;
+            assert_eq!(
+                c.validate().unwrap_err().0,
+                "rear_alert.raise_after_ms",
+                "{bad_ms}"
+            );
+        }
+        c.rear_alert.raise_after_ms = 0.0;
+        c.validate().unwrap();
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! Rear-collision alert from the rear-safety predictions: levels none / caution / danger.
 //!
-//! A level is raised as soon as the prediction falls below its threshold (danger below
-//! `danger_below`, caution below `caution_below`). It is lowered only when the prediction has
+//! A level is raised once the prediction has been below its threshold (danger below
+//! `danger_below`, caution below `caution_below`) on consecutive ticks spanning at least
+//! `raise_after_us` (0: at once; the daemon's 50 ms is two ticks at 20 Hz, so a one-tick dip
+//! of the prediction raises nothing). It is lowered only when the prediction has
 //! risen above the threshold plus `hysteresis` *and* the current level has been held for at
 //! least `min_hold_us`. An invalid (non-finite) prediction changes nothing: the level is held and
 //! the supervisor reports the model fault. The alert carries the rear range and closing speed.
@@ -19,6 +21,9 @@ pub struct RearAlertParams {
     pub hysteresis: f32,
     /// Minimum time a raised level is held before it may be lowered, µs.
     pub min_hold_us: i64,
+    /// A higher level is raised only when the prediction has asked for it on consecutive ticks
+    /// spanning at least this long, µs (0 = on the first such tick).
+    pub raise_after_us: i64,
 }
 
 impl RearAlertParams {
@@ -41,6 +46,9 @@ impl RearAlertParams {
         }
         if self.min_hold_us < 0 {
             return Err(ParamError::new("min_hold_ms", "must be >= 0"));
+        }
+        if !(0..=1_000_000).contains(&self.raise_after_us) {
+            return Err(ParamError::new("raise_after_ms", "must be in [0, 1000]"));
         }
         Ok(())
     }
@@ -90,6 +98,9 @@ pub struct RearAlert {
     params: RearAlertParams,
     level: AlertLevel,
     since_us: i64,
+    /// The run of ticks asking for more than `level`: its first tick and the lowest level
+    /// asked for on any tick of it (what the run has confirmed).
+    pending: Option<(i64, AlertLevel)>,
 }
 
 impl RearAlert {
@@ -100,6 +111,7 @@ impl RearAlert {
             params,
             level: AlertLevel::None,
             since_us: i64::MIN,
+            pending: None,
         })
     }
 
@@ -121,9 +133,20 @@ impl RearAlert {
         if p.is_finite() {
             let raw = self.level_for(p, 0.0);
             if raw > self.level {
-                self.level = raw;
-                self.since_us = now_us;
+                let (first_us, asked) = match self.pending {
+                    Some((first, lowest)) => (first, lowest.min(raw)),
+                    None => (now_us, raw),
+                };
+                if now_us.saturating_sub(first_us) >= self.params.raise_after_us {
+                    self.level = asked;
+                    self.since_us = now_us;
+                    // A higher level asked for on this tick starts its own run.
+                    self.pending = (raw > asked).then_some((now_us, raw));
+                } else {
+                    self.pending = Some((first_us, asked));
+                }
             } else if raw < self.level {
+                self.pending = None;
                 // Lower only past the hysteresis margin, and only after the hold time; lower to
                 // the level the margin-shifted thresholds give (so danger may step to caution).
                 let held_us = now_us.saturating_sub(self.since_us);
@@ -132,6 +155,8 @@ impl RearAlert {
                     self.level = with_margin;
                     self.since_us = now_us;
                 }
+            } else {
+                self.pending = None;
             }
         }
         out.level = self.level;
@@ -152,6 +177,15 @@ mod tests {
             danger_below: 0.3,
             hysteresis: 0.1,
             min_hold_us: 1_000_000,
+            raise_after_us: 0,
+        })
+        .unwrap()
+    }
+
+    fn confirming_alert() -> RearAlert {
+        RearAlert::new(RearAlertParams {
+            raise_after_us: 50_000,
+            ..alert().params
         })
         .unwrap()
     }
@@ -200,6 +234,36 @@ mod tests {
     }
 
     #[test]
+    fn a_one_tick_dip_raises_nothing_when_confirmation_is_asked_for() {
+        let mut a = confirming_alert();
+        assert_eq!(step(&mut a, 0, 0.9).level, AlertLevel::None);
+        assert_eq!(step(&mut a, 50_000, 0.1).level, AlertLevel::None);
+        assert_eq!(step(&mut a, 100_000, 0.9).level, AlertLevel::None);
+        // Two ticks in a row: raised on the second, to the level both asked for (caution).
+        assert_eq!(step(&mut a, 150_000, 0.5).level, AlertLevel::None);
+        let out = step(&mut a, 200_000, 0.1);
+        assert_eq!(out.level, AlertLevel::Caution);
+        assert!(out.changed);
+        // Danger was asked for on one tick only: it needs a second one.
+        assert_eq!(step(&mut a, 250_000, 0.1).level, AlertLevel::Danger);
+    }
+
+    #[test]
+    fn confirmation_is_timed_not_counted() {
+        // At 100 Hz a 50 ms confirmation takes six ticks (0, 10, ..., 50 ms).
+        let mut a = confirming_alert();
+        for k in 0..5 {
+            assert_eq!(step(&mut a, k * 10_000, 0.5).level, AlertLevel::None);
+        }
+        assert_eq!(step(&mut a, 50_000, 0.5).level, AlertLevel::Caution);
+        // A non-finite prediction does not break a run.
+        let mut a = confirming_alert();
+        step(&mut a, 0, 0.5);
+        step(&mut a, 25_000, f32::NAN);
+        assert_eq!(step(&mut a, 50_000, 0.5).level, AlertLevel::Caution);
+    }
+
+    #[test]
     fn non_finite_prediction_holds_the_level() {
         let mut a = alert();
         step(&mut a, 0, 0.5);
@@ -216,7 +280,13 @@ mod tests {
             danger_below: 0.6,
             hysteresis: 0.1,
             min_hold_us: 0,
+            raise_after_us: 0,
         };
         assert_eq!(bad.validate().unwrap_err().field, "danger_below");
+        let bad = RearAlertParams {
+            raise_after_us: -1,
+            ..alert().params
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "raise_after_ms");
     }
 }
