@@ -373,19 +373,32 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
         )?;
     }
     if info.gvf {
-        let r = rear_summary(records, ControllerKind::AccCa);
-        let frac = r.warned_1p5s as f64 / r.events.max(1) as f64;
-        let per_h = r.false_warnings as f64 / r.hours.max(1e-9);
-        writeln!(
-            s,
-            "- rear warning ≥ 1.5 s ahead in ≥ 95% of rear-danger events (ACC/CA driving) — {} ({:.0}% of {}); ≤ 1 false warning/h — {} ({:.2}/h over {:.2} h)",
-            met(r.events > 0 && frac >= 0.95),
-            100.0 * frac,
-            r.events,
-            met(r.hours > 0.0 && per_h <= 1.0),
-            per_h,
-            r.hours
-        )?;
+        // The alert runs whichever controller drives: checked with each GVF controller and
+        // with ACC/CA driving.
+        for k in [
+            ControllerKind::RuleTarget,
+            ControllerKind::RuleSpeed,
+            ControllerKind::Fuzzy,
+            ControllerKind::AccCa,
+        ] {
+            let r = rear_summary(records, k);
+            if r.events == 0 && r.hours == 0.0 {
+                continue;
+            }
+            let frac = r.warned_1p5s as f64 / r.events.max(1) as f64;
+            let per_h = r.false_warnings as f64 / r.hours.max(1e-9);
+            writeln!(
+                s,
+                "- rear warning ≥ 1.5 s ahead in ≥ 95% of rear-danger events ({} driving) — {} ({:.0}% of {}); ≤ 1 false warning/h — {} ({:.2}/h over {:.2} h)",
+                k.name(),
+                met(r.events > 0 && frac >= 0.95),
+                100.0 * frac,
+                r.events,
+                met(r.hours > 0.0 && per_h <= 1.0),
+                per_h,
+                r.hours
+            )?;
+        }
     }
     if acc.is_none() {
         writeln!(s, "- ACC/CA did not run: no baseline for the ratios")?;
