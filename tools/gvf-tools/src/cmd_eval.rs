@@ -10,7 +10,9 @@ use anyhow::{bail, Context, Result};
 use gvf_core::cumulant::{Cumulant, GAMMAS};
 use gvf_core::model_card::ModelCard;
 use gvf_train::card::{read_card, verify_card, write_card};
-use gvf_train::evaluate::{default_cases, run_case, score, EvalEpisode};
+use gvf_train::evaluate::{
+    default_cases, run_case, run_case_driven, score, AccCaDriver, EvalEpisode,
+};
 use gvf_train::net::GvfNet;
 use gvf_train::onnx_import::load_onnx;
 use gvf_train::policies::CorePolicies;
@@ -141,12 +143,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let rear = models.iter().find(|m| m.card.cumulant == Cumulant::Rear);
     let mut figures = Vec::new();
     if let (Some(f), Some(r)) = (front, rear) {
-        for name in ["emergency-stop", "follow-and-stop"] {
-            if let Some((_, eps)) = with_traffic.iter().find(|(n, _)| n == name) {
-                if let Some(ep) = eps.first() {
-                    figures.extend(fig3(&args.out, name, ep, &f.net, &r.net)?);
-                }
-            }
+        // As in the paper's Fig. 3, ACC/CA drives (the first held-out episode of each case):
+        // the predictions of the action it applies, along a drive that brakes for the lead.
+        for case in default_cases()?
+            .into_iter()
+            .filter(|c| c.name == "emergency-stop" || c.name == "follow-and-stop")
+        {
+            let ep = run_case_driven(&case, 0, args.seed, true, &mut AccCaDriver::new()?)?;
+            figures.extend(fig3(&args.out, &case.name, "ACC/CA", &ep, &f.net, &r.net)?);
         }
     }
     let summary = write_reports(&args.out, &rows, args, &models)?;

@@ -293,10 +293,12 @@ const GAMMA_COLORS: [RGBColor; 3] = [
     RGBColor(44, 160, 44),
 ];
 
-/// Figure 3 for one episode: `eval-CASE.png` and `.svg` in `out`; returns the files written.
+/// Figure 3 for one episode driven by `driver` (named in the captions): `eval-CASE.png` and
+/// `.svg` in `out`; returns the files written.
 pub fn fig3(
     out: &Path,
     case: &str,
+    driver: &str,
     ep: &EvalEpisode,
     front: &GvfNet,
     rear: &GvfNet,
@@ -365,19 +367,19 @@ pub fn fig3(
     ];
     let panels = [
         Panel {
-            caption: format!("{case}: front safety predictions"),
+            caption: format!("{case}, {driver} driving: front safety predictions"),
             y_label: "prediction".into(),
             y_range: Some((-0.02, 1.05)),
             lines: front_lines,
         },
         Panel {
-            caption: format!("{case}: rear safety predictions"),
+            caption: format!("{case}, {driver} driving: rear safety predictions"),
             y_label: "prediction".into(),
             y_range: Some((-0.02, 1.05)),
             lines: rear_lines,
         },
         Panel {
-            caption: format!("{case}: ranges and safety boxes"),
+            caption: format!("{case}, {driver} driving: ranges and safety boxes"),
             y_label: "distance (m)".into(),
             y_range: None,
             lines: dist,

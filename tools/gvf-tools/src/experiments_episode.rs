@@ -7,9 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use gvf_core::baselines::predictor::{NoPredictor, Predictor, HORIZONS};
-use gvf_core::baselines::{
-    Command, ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation,
-};
+use gvf_core::baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
 use gvf_core::cloud::{CloudView, SensorKind};
 use gvf_core::control::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};
@@ -41,19 +39,6 @@ pub struct TracePoint {
 pub struct EpisodeOutput {
     pub metrics: EpisodeMetrics,
     pub trace: Vec<TracePoint>,
-}
-
-/// Map a controller command onto the simulator's ego interface. An
-/// acceleration becomes a target speed through the speed layer's lag.
-pub fn to_ego_command(cmd: Command, speed_mps: f64, lag_s: f64) -> EgoCommand {
-    match cmd {
-        Command::TargetSpeedMps(v) => EgoCommand::TargetSpeed(v.max(0.0)),
-        Command::AccelMps2(a) => EgoCommand::TargetSpeed((speed_mps + a * lag_s).max(0.0)),
-        Command::Pedal(p) => EgoCommand::ThrottleBrake {
-            throttle: p.max(0.0),
-            brake: (-p).max(0.0),
-        },
-    }
 }
 
 /// Run `kind` on `case` with `seed`. GVF controllers (and the rear alert)
@@ -139,10 +124,7 @@ pub fn run_episode(
         let obs = Observation {
             ego_speed_mps: ego.speed_mps,
             ego_accel_mps2: ego.accel_mps2,
-            front: perc.front_range_m.map(|r| FrontTrack {
-                gap_m: f64::from(r),
-                range_rate_mps: f64::from(perc.front_range_rate_mps),
-            }),
+            front: FrontTrack::of(&perc),
             prev_action: applied,
             set_speed_mps: set_speed,
             dt_s: DT_S,
@@ -156,7 +138,7 @@ pub fn run_episode(
             }
         }
         let compute_us = t0.elapsed().as_secs_f64() * 1e6;
-        let cmd = to_ego_command(out.command, ego.speed_mps, lag_s);
+        let cmd = EgoCommand::from_controller(out.command, ego.speed_mps, lag_s);
         let step = world.step(cmd);
         let truth = world.truth();
         applied = world.ego().applied_target_speed_mps;

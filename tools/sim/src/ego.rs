@@ -11,6 +11,23 @@ pub enum EgoCommand {
     ThrottleBrake { throttle: f64, brake: f64 },
 }
 
+impl EgoCommand {
+    /// A baseline controller's command on this speed-control layer: an acceleration becomes a
+    /// target speed `speed + a * lag_s` (the first-order lag reaches it at that rate), a pedal
+    /// value in [-1, 1] throttle (positive) or brake (negative).
+    pub fn from_controller(cmd: gvf_core::baselines::Command, speed_mps: f64, lag_s: f64) -> Self {
+        use gvf_core::baselines::Command;
+        match cmd {
+            Command::TargetSpeedMps(v) => EgoCommand::TargetSpeed(v.max(0.0)),
+            Command::AccelMps2(a) => EgoCommand::TargetSpeed((speed_mps + a * lag_s).max(0.0)),
+            Command::Pedal(p) => EgoCommand::ThrottleBrake {
+                throttle: p.max(0.0),
+                brake: (-p).max(0.0),
+            },
+        }
+    }
+}
+
 /// Target speeds at or below this are a request to stop and stand.
 pub const STANDSTILL_TARGET_MPS: f64 = 0.05;
 /// The minimum deceleration while a stop is requested.
@@ -183,6 +200,25 @@ impl EgoVehicle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn controller_commands_map_onto_the_speed_layer() {
+        use gvf_core::baselines::Command;
+        let c = |cmd| EgoCommand::from_controller(cmd, 10.0, 0.5);
+        assert_eq!(
+            c(Command::TargetSpeedMps(-1.0)),
+            EgoCommand::TargetSpeed(0.0)
+        );
+        assert_eq!(c(Command::AccelMps2(-2.0)), EgoCommand::TargetSpeed(9.0));
+        assert_eq!(c(Command::AccelMps2(-40.0)), EgoCommand::TargetSpeed(0.0));
+        assert_eq!(
+            c(Command::Pedal(-0.25)),
+            EgoCommand::ThrottleBrake {
+                throttle: 0.0,
+                brake: 0.25
+            }
+        );
+    }
 
     #[test]
     fn constant_deceleration_stopping_distance_is_v2_over_2a() {

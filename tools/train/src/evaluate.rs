@@ -129,6 +129,93 @@ pub struct EvalEpisode {
     pub terminated: bool,
 }
 
+/// What a driver sees when it chooses the next action.
+#[derive(Debug, Clone, Copy)]
+pub struct DriverView<'a> {
+    /// Time of the state, µs.
+    pub now_us: i64,
+    /// The ego's perception of it (tracked front and rear objects, boxes).
+    pub perception: &'a gvf_core::Perception,
+    /// Ego speed, m/s.
+    pub ego_speed_mps: f64,
+    /// Ego acceleration, m/s².
+    pub ego_accel_mps2: f64,
+    /// The scenario's set speed, m/s.
+    pub set_speed_mps: f64,
+    /// The speed layer's time constant, s.
+    pub lag_s: f64,
+}
+
+/// Who chooses the ego's action (a commanded target speed, m/s) in an evaluation episode.
+pub trait EvalDriver {
+    /// Start of an episode whose first action is `initial`.
+    fn reset(&mut self, initial: f32);
+    /// The action for the state `view` shows, after `prev` was applied.
+    fn next(&mut self, prev: f32, view: &DriverView) -> Result<f32>;
+}
+
+/// The target policy pi drives: the realised returns are then samples of what the GVFs
+/// predict (the evaluation's statistics use this).
+pub struct TargetPolicyDriver<'a, P: ActionPolicies>(pub &'a mut P);
+
+impl<P: ActionPolicies> EvalDriver for TargetPolicyDriver<'_, P> {
+    fn reset(&mut self, initial: f32) {
+        self.0.reset(initial);
+    }
+    fn next(&mut self, prev: f32, _view: &DriverView) -> Result<f32> {
+        Ok(self.0.target(prev))
+    }
+}
+
+/// The ACC/CA baseline drives on the perceived front track, as in the paper's Fig. 3
+/// ("the ACC/CA baseline controller is used to drive the vehicle"): predictions are shown
+/// along a realistic drive instead of pi's random walk.
+pub struct AccCaDriver {
+    ctrl: gvf_core::baselines::AccCa,
+    out: gvf_core::baselines::ControlOutput,
+}
+
+impl AccCaDriver {
+    /// ACC/CA with its documented default parameters.
+    pub fn new() -> Result<Self> {
+        let ctrl = gvf_core::baselines::AccCa::new(Default::default())
+            .map_err(|e| TrainError::Config(format!("ACC/CA gains: {e:?}")))?;
+        Ok(Self {
+            ctrl,
+            out: Default::default(),
+        })
+    }
+}
+
+impl EvalDriver for AccCaDriver {
+    fn reset(&mut self, _initial: f32) {
+        use gvf_core::baselines::Controller;
+        self.ctrl.reset();
+    }
+    fn next(&mut self, prev: f32, v: &DriverView) -> Result<f32> {
+        use gvf_core::baselines::predictor::NoPredictor;
+        use gvf_core::baselines::{Controller, FrontTrack, Observation};
+        let p = v.perception;
+        let obs = Observation {
+            ego_speed_mps: v.ego_speed_mps,
+            ego_accel_mps2: v.ego_accel_mps2,
+            front: FrontTrack::of(p),
+            prev_action: f64::from(prev),
+            set_speed_mps: v.set_speed_mps,
+            dt_s: 1.0 / f64::from(HZ),
+        };
+        self.ctrl
+            .process(v.now_us, &obs, &mut NoPredictor, &mut self.out)
+            .map_err(|e| TrainError::Upstream(format!("ACC/CA: {e:?}")))?;
+        match gvf_sim::EgoCommand::from_controller(self.out.command, v.ego_speed_mps, v.lag_s) {
+            gvf_sim::EgoCommand::TargetSpeed(t) => Ok(t as f32),
+            other => Err(TrainError::Upstream(format!(
+                "ACC/CA asked for {other:?}, not a target speed"
+            ))),
+        }
+    }
+}
+
 /// Run `case` episode `index` (held-out seeds) with the ego following pi. With
 /// `traffic = false` the case's other vehicles are removed (for the speed GVF).
 pub fn run_case<P: ActionPolicies>(
@@ -137,6 +224,23 @@ pub fn run_case<P: ActionPolicies>(
     seed: u64,
     traffic: bool,
     policies: &mut P,
+) -> Result<EvalEpisode> {
+    run_case_driven(
+        case,
+        index,
+        seed,
+        traffic,
+        &mut TargetPolicyDriver(policies),
+    )
+}
+
+/// As [`run_case`] with any driver choosing the actions.
+pub fn run_case_driven(
+    case: &EvalCase,
+    index: u64,
+    seed: u64,
+    traffic: bool,
+    driver: &mut dyn EvalDriver,
 ) -> Result<EvalEpisode> {
     let spec = if traffic {
         case.spec.clone()
@@ -149,7 +253,7 @@ pub fn run_case<P: ActionPolicies>(
         .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(b as u64));
     let mut env = SimEnv::new(Cumulant::Front, spec, None, seed ^ case_salt, EVAL_STREAM);
     let mut a = env.reset(index)?;
-    policies.reset(a);
+    driver.reset(a);
     let mut steps = Vec::new();
     let mut terminated = false;
     let mut braked = false;
@@ -217,7 +321,19 @@ pub fn run_case<P: ActionPolicies>(
             Some(EpisodeEnd::TimeLimit) => break,
             None => {}
         }
-        a = policies.target(a);
+        let Some(world) = env.world() else {
+            break;
+        };
+        let params = world.params();
+        let view = DriverView {
+            now_us: world.time_us(),
+            perception: env.observer().perception(),
+            ego_speed_mps: world.ego().speed_mps,
+            ego_accel_mps2: world.ego().accel_mps2,
+            set_speed_mps: params.ego_target_mps,
+            lag_s: params.ego_lag_tau_s,
+        };
+        a = driver.next(a, &view)?;
     }
     Ok(EvalEpisode {
         case: case.name.clone(),

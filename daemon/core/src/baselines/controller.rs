@@ -34,6 +34,16 @@ pub struct FrontTrack {
     pub range_rate_mps: f64,
 }
 
+impl FrontTrack {
+    /// The front track of a tick's perception (`None` when no object is tracked ahead).
+    pub fn of(p: &crate::Perception) -> Option<Self> {
+        p.front_range_m.map(|r| FrontTrack {
+            gap_m: f64::from(r),
+            range_rate_mps: f64::from(p.front_range_rate_mps),
+        })
+    }
+}
+
 /// What a controller asks the vehicle to do for the next tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
