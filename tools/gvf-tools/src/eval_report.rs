@@ -68,8 +68,28 @@ fn ideal_lead_s(gamma: f64, beta: f64, hz: f64) -> f64 {
     (1.0 - beta).ln() / gamma.ln() / hz
 }
 
-/// Target checks as (description, value, passed).
-fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
+/// The outcome of one target check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    Met,
+    Missed,
+    /// Not attainable by any predictor at this gamma and beta (a rear lead time whose
+    /// perfect-predictor bound is below the target): reported, not judged.
+    Bounded,
+}
+
+impl Verdict {
+    fn of(ok: bool) -> Self {
+        if ok {
+            Verdict::Met
+        } else {
+            Verdict::Missed
+        }
+    }
+}
+
+/// Target checks as (description, value, verdict).
+fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, Verdict)> {
     let mut out = Vec::new();
     for r in rows.iter().filter(|r| r.case == "all") {
         let name = r.cumulant.model_stem();
@@ -85,7 +105,7 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
                 out.push((
                     format!("{name} RMSE at gamma {} <= {l}", s.gamma),
                     format!("{v:.4}"),
-                    v <= l,
+                    Verdict::of(v <= l),
                 ));
             }
             if r.cumulant != Cumulant::Speed {
@@ -102,7 +122,7 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
                             s.gamma
                         ),
                         format!("{a:.4}{measured}"),
-                        a >= 0.95,
+                        Verdict::of(a >= 0.95),
                     ));
                 }
             }
@@ -120,7 +140,11 @@ fn targets(rows: &[Row], beta: f64) -> Vec<(String, String, bool)> {
                     "{v:.2} s ({} events; a perfect predictor: {ideal:.2} s at beta {beta})",
                     s.lead_events
                 ),
-                v >= 1.5 && s.lead_events > 0,
+                if ideal < 1.5 {
+                    Verdict::Bounded
+                } else {
+                    Verdict::of(v >= 1.5 && s.lead_events > 0)
+                },
             ));
         }
     }
@@ -156,8 +180,13 @@ fn markdown_table(rows: &[Row]) -> String {
 
 fn targets_markdown(rows: &[Row], beta: f64) -> String {
     let mut s = String::from("| target | value | met |\n|---|---|---|\n");
-    for (d, v, ok) in targets(rows, beta) {
-        let _ = writeln!(s, "| {d} | {v} | {} |", if ok { "yes" } else { "**no**" });
+    for (d, v, verdict) in targets(rows, beta) {
+        let mark = match verdict {
+            Verdict::Met => "yes",
+            Verdict::Missed => "**no**",
+            Verdict::Bounded => "n/a: below the perfect-predictor bound",
+        };
+        let _ = writeln!(s, "| {d} | {v} | {mark} |");
     }
     s
 }
@@ -213,8 +242,13 @@ pub fn write_reports(
         }
     }
     text.push_str("\ntargets:\n");
-    for (d, v, ok) in targets(rows, args.beta as f64) {
-        let _ = writeln!(text, "  [{}] {d}: {v}", if ok { "met" } else { "MISSED" });
+    for (d, v, verdict) in targets(rows, args.beta as f64) {
+        let mark = match verdict {
+            Verdict::Met => "met",
+            Verdict::Missed => "MISSED",
+            Verdict::Bounded => "n/a",
+        };
+        let _ = writeln!(text, "  [{mark}] {d}: {v}");
     }
     std::fs::write(out.join("eval.csv"), csv)?;
     let md = format!(
@@ -396,7 +430,36 @@ pub fn fig3(
 
 #[cfg(test)]
 mod tests {
-    use super::ideal_lead_s;
+    use super::*;
+
+    #[test]
+    fn lead_rows_below_the_perfect_predictor_bound_are_not_judged() {
+        let stat = |gamma: f32, lead: f64| GammaStats {
+            gamma,
+            lead_s: Some(lead),
+            lead_events: 8,
+            ..GammaStats::default()
+        };
+        let rows = [Row::new(
+            Cumulant::Rear,
+            "rear-approach",
+            8,
+            vec![stat(0.95, 0.7), stat(0.983, 1.4)],
+        )];
+        let t = targets(&rows, 0.5);
+        assert_eq!(t.len(), 2);
+        // gamma 0.95 at beta 0.5: a perfect predictor gives 0.68 s < 1.5 s.
+        assert_eq!(t[0].2, Verdict::Bounded);
+        // gamma 0.983: 2.02 s is attainable, so 1.4 s is a miss.
+        assert_eq!(t[1].2, Verdict::Missed);
+        let rows = [Row::new(
+            Cumulant::Rear,
+            "hard-brake",
+            8,
+            vec![stat(0.983, 1.6)],
+        )];
+        assert_eq!(targets(&rows, 0.5)[0].2, Verdict::Met);
+    }
 
     #[test]
     fn ideal_lead_matches_the_discounted_return() {
