@@ -294,3 +294,14 @@ fn shipped_cards_match_their_files() {
         );
     }
 }
+
+/// Training and evaluation perceive with the daemon's default perception (geometry, boxes,
+/// corridor, trackers): ranges and boxes start at the bumpers, so any difference would shift
+/// every range feature between training and serving.
+#[test]
+fn training_perceives_like_the_daemon() {
+    assert_eq!(
+        gvf_train::observe::training_perception(),
+        gvf_safetyd::config::Config::default().perception
+    );
+}

@@ -13,6 +13,7 @@ use crate::env::{ActionPolicies, Environment, EpisodeEnd};
 use crate::error::{Result, TrainError};
 use crate::metrics::{alarm_lead_steps, pearson, rmse, roc_auc, unsafe_within};
 use crate::net::GvfNet;
+use crate::observe::training_perception;
 use crate::returns::discounted_returns;
 use crate::sim_env::{SimEnv, EVAL_STREAM};
 
@@ -93,8 +94,8 @@ pub struct StepRecord {
     /// Speed cumulant at `s_{t+1}`.
     pub speed_next: f32,
     /// The front cumulant `s_{t+1}` would have from the simulator's truth: 0 when the true lead
-    /// gap is within the front box (or on a front collision), else 1. Unlike `front_next`, no
-    /// sensor noise, clutter, ghosts or missed scans.
+    /// gap is within the front box sized from the true ego speed (or on a front collision),
+    /// else 1. Unlike `front_next`, no sensor noise, clutter, ghosts, missed scans or tracker.
     pub front_truth_next: f32,
     /// As `front_truth_next` for the rear vehicle and the rear box.
     pub rear_truth_next: f32,
@@ -156,9 +157,9 @@ pub trait EvalDriver {
 
 /// The target policy pi drives: the realised returns are then samples of what the GVFs
 /// predict (the evaluation's statistics use this).
-pub struct TargetPolicyDriver<'a, P: ActionPolicies>(pub &'a mut P);
+pub struct PiDriver<'a, P: ActionPolicies>(pub &'a mut P);
 
-impl<P: ActionPolicies> EvalDriver for TargetPolicyDriver<'_, P> {
+impl<P: ActionPolicies> EvalDriver for PiDriver<'_, P> {
     fn reset(&mut self, initial: f32) {
         self.0.reset(initial);
     }
@@ -225,13 +226,7 @@ pub fn run_case<P: ActionPolicies>(
     traffic: bool,
     policies: &mut P,
 ) -> Result<EvalEpisode> {
-    run_case_driven(
-        case,
-        index,
-        seed,
-        traffic,
-        &mut TargetPolicyDriver(policies),
-    )
+    run_case_driven(case, index, seed, traffic, &mut PiDriver(policies))
 }
 
 /// As [`run_case`] with any driver choosing the actions.
@@ -284,11 +279,8 @@ pub fn run_case_driven(
                 gvf_sim::CollisionKind::Rear => rear_next = 0.0,
             }
         }
-        let (front_truth_next, rear_truth_next) = truth_cumulants(
-            env.truth().as_ref(),
-            next.front_box_length_m,
-            next.rear_box_length_m,
-        );
+        let (front_truth_next, rear_truth_next) =
+            truth_cumulants(env.truth().as_ref(), &training_perception().zones);
         let speed_next = speed_cumulant(env.world().map_or(0.0, |w| w.ego().speed_mps) as f32);
         let nan_or = |v: Option<f32>| v.unwrap_or(f32::NAN);
         steps.push(StepRecord {
@@ -343,21 +335,20 @@ pub fn run_case_driven(
     })
 }
 
-/// `(front, rear)` cumulants from the simulator's truth against the given box lengths: 0 when
-/// the vehicle's true gap is at most the box length (the rule of the `cumulant_truth` test) or
-/// it collided on that side, else 1 (also with no vehicle).
-fn truth_cumulants(
-    truth: Option<&gvf_sim::Truth>,
-    front_box_m: f32,
-    rear_box_m: f32,
-) -> (f32, f32) {
+/// `(front, rear)` cumulants from the simulator's truth alone: 0 when the vehicle's true gap
+/// is at most the box length (the rule of the `cumulant_truth` test) or it collided on that
+/// side, else 1 (also with no vehicle). The boxes are sized from true speeds too: h_f from the
+/// ego's, h_r from the rear vehicle's (the measured h_r takes the tracked rear speed).
+fn truth_cumulants(truth: Option<&gvf_sim::Truth>, zones: &gvf_core::ZoneParams) -> (f32, f32) {
     let Some(t) = truth else {
         return (1.0, 1.0);
     };
-    let inside = |gap: Option<f64>, box_m: f32| gap.is_some_and(|g| g <= f64::from(box_m));
-    let front = inside(t.lead.map(|l| l.gap_m), front_box_m)
+    let front_box_m = f64::from(zones.headway_m(t.ego_speed_mps as f32));
+    let front = t.lead.is_some_and(|l| l.gap_m <= front_box_m)
         || t.collision == Some(gvf_sim::CollisionKind::Front);
-    let rear = inside(t.rear.map(|r| r.gap_m), rear_box_m)
+    let rear = t
+        .rear
+        .is_some_and(|r| r.gap_m <= f64::from(zones.headway_m(r.speed_mps as f32)))
         || t.collision == Some(gvf_sim::CollisionKind::Rear);
     (f32::from(u8::from(!front)), f32::from(u8::from(!rear)))
 }
@@ -556,39 +547,53 @@ mod tests {
     use super::*;
     use gvf_sim::{CollisionKind, OtherTruth, Truth};
 
-    fn other(gap_m: f64) -> OtherTruth {
+    fn other(gap_m: f64, speed_mps: f64) -> OtherTruth {
         OtherTruth {
             vehicle_id: 1,
             gap_m,
-            speed_mps: 0.0,
+            speed_mps,
             accel_mps2: 0.0,
         }
     }
 
-    fn truth(lead: Option<f64>, rear: Option<f64>, collision: Option<CollisionKind>) -> Truth {
+    fn truth(
+        ego_speed_mps: f64,
+        lead: Option<f64>,
+        rear: Option<(f64, f64)>,
+        collision: Option<CollisionKind>,
+    ) -> Truth {
         Truth {
             time_us: 0,
             ego_position_m: 0.0,
-            ego_speed_mps: 10.0,
+            ego_speed_mps,
             ego_accel_mps2: 0.0,
-            lead: lead.map(other),
-            rear: rear.map(other),
+            lead: lead.map(|g| other(g, 0.0)),
+            rear: rear.map(|(g, v)| other(g, v)),
             collision,
         }
     }
 
     #[test]
-    fn truth_cumulants_compare_true_gaps_with_the_boxes() {
-        assert_eq!(truth_cumulants(None, 34.0, 4.0), (1.0, 1.0));
-        let t = truth(Some(30.0), Some(5.0), None);
-        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (0.0, 1.0));
-        assert_eq!(truth_cumulants(Some(&t), 29.0, 5.0), (1.0, 0.0));
-        let t = truth(None, None, None);
-        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (1.0, 1.0));
+    fn truth_cumulants_compare_true_gaps_with_boxes_from_true_speeds() {
+        let z = gvf_core::ZoneParams::default(); // d_min 4 m, tau 3 s
+        assert_eq!(truth_cumulants(None, &z), (1.0, 1.0));
+        // Ego at 10 m/s: h_f = 34 m. Rear vehicle at 0.5 m/s: h_r = 5.5 m.
+        let t = truth(10.0, Some(30.0), Some((5.0, 0.5)), None);
+        assert_eq!(truth_cumulants(Some(&t), &z), (0.0, 0.0));
+        let t = truth(10.0, Some(34.5), Some((6.0, 0.5)), None);
+        assert_eq!(truth_cumulants(Some(&t), &z), (1.0, 1.0));
+        // A standing rear vehicle: h_r = d_min.
+        let t = truth(10.0, None, Some((3.9, 0.0)), None);
+        assert_eq!(truth_cumulants(Some(&t), &z), (1.0, 0.0));
         // A collision is unsafe on its side whatever the gap reads.
-        let t = truth(Some(80.0), Some(50.0), Some(CollisionKind::Rear));
-        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (1.0, 0.0));
-        let t = truth(Some(80.0), None, Some(CollisionKind::Front));
-        assert_eq!(truth_cumulants(Some(&t), 34.0, 4.0), (0.0, 1.0));
+        let t = truth(
+            10.0,
+            Some(80.0),
+            Some((50.0, 0.0)),
+            Some(CollisionKind::Rear),
+        );
+        assert_eq!(truth_cumulants(Some(&t), &z), (1.0, 0.0));
+        let t = truth(10.0, Some(80.0), None, Some(CollisionKind::Front));
+        assert_eq!(truth_cumulants(Some(&t), &z), (0.0, 1.0));
     }
 }

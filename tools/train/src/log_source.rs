@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use gvf_core::cumulant::Cumulant;
-use gvf_core::{CloudView, EgoInput, PerceptionParams, SensorKind};
+use gvf_core::{CloudView, EgoInput, SensorKind};
 use gvf_sim::sensors::SensorSpec;
 use msg_types::channels;
 use msg_types::log::{LogEvent, LogReader};
@@ -19,7 +19,7 @@ use msg_types::{EgoState, LcmMessage, PointCloud, SimTruth};
 
 use crate::env::ActionPolicies;
 use crate::error::{Result, TrainError};
-use crate::observe::Observer;
+use crate::observe::{training_perception, Observer};
 use crate::replay::{ReplayBuffer, Transition};
 
 /// Ticks further apart than this start a new episode.
@@ -176,7 +176,7 @@ pub fn push_transitions<P: ActionPolicies>(
     buffer: &mut ReplayBuffer,
     summary: &mut LogSummary,
 ) -> Result<()> {
-    let mut obs = Observer::new(cumulant, PerceptionParams::default());
+    let mut obs = Observer::new(cumulant, training_perception());
     let dim = obs.dim();
     if buffer.dim() != dim {
         return Err(TrainError::Shape(format!(

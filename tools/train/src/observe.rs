@@ -21,6 +21,18 @@ pub fn schema_for(cumulant: Cumulant) -> &'static FeatureSchema {
     }
 }
 
+/// The perception parameters of training and evaluation: `gvf_core`'s defaults on the
+/// simulator's ego car (`gvf_sim::EGO_GEOMETRY`), which are the daemon's default perception
+/// (its `DEFAULT_GEOMETRY` is the same car; the integration test
+/// `training_perceives_like_the_daemon` holds the two together). Boxes and ranges start at the
+/// bumpers, so a different geometry would shift every range feature.
+pub fn training_perception() -> PerceptionParams {
+    PerceptionParams {
+        geometry: gvf_sim::EGO_GEOMETRY,
+        ..PerceptionParams::default()
+    }
+}
+
 /// Perception + features for one cumulant, tick by tick.
 #[derive(Debug, Clone)]
 pub struct Observer {

@@ -4,14 +4,14 @@
 //! Collisions terminate (continuation 0, safety cumulant 0); the scenario's time limit does not.
 
 use gvf_core::cumulant::Cumulant;
-use gvf_core::{CloudView, EgoInput, PerceptionParams, SensorKind};
+use gvf_core::{CloudView, EgoInput, SensorKind};
 use gvf_sim::sensors::{SensorFrame, SensorSpec};
 use gvf_sim::world::derive_seed;
 use gvf_sim::{CollisionKind, EgoCommand, ScenarioSpec, Truth, World};
 
 use crate::env::{Environment, EpisodeEnd, StepOutcome};
 use crate::error::{Result, TrainError};
-use crate::observe::Observer;
+use crate::observe::{training_perception, Observer};
 
 /// Seed stream of training episodes.
 pub const TRAIN_STREAM: u64 = 0x7261_696e;
@@ -66,7 +66,7 @@ impl SimEnv {
             stream,
             world: None,
             frame: SensorFrame::default(),
-            observer: Observer::new(cumulant, PerceptionParams::default()),
+            observer: Observer::new(cumulant, training_perception()),
             action: 0.0,
         }
     }

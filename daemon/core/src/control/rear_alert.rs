@@ -5,8 +5,9 @@
 //! `raise_after_us` (0: at once; the daemon's 50 ms is two ticks at 20 Hz, so a one-tick dip
 //! of the prediction raises nothing). It is lowered only when the prediction has
 //! risen above the threshold plus `hysteresis` *and* the current level has been held for at
-//! least `min_hold_us`. An invalid (non-finite) prediction changes nothing: the level is held and
-//! the supervisor reports the model fault. The alert carries the rear range and closing speed.
+//! least `min_hold_us`. An invalid (non-finite) prediction holds the level (the supervisor reports
+//! the model fault) and breaks a run of ticks asking for a higher one. The alert carries the
+//! rear range and closing speed.
 
 use super::ParamError;
 
@@ -158,6 +159,10 @@ impl RearAlert {
             } else {
                 self.pending = None;
             }
+        } else {
+            // The level is held, but a run of asking ticks is broken: a dip before a model
+            // fault and one after it are not two consecutive ticks.
+            self.pending = None;
         }
         out.level = self.level;
         out.rear_prediction = p;
@@ -256,11 +261,12 @@ mod tests {
             assert_eq!(step(&mut a, k * 10_000, 0.5).level, AlertLevel::None);
         }
         assert_eq!(step(&mut a, 50_000, 0.5).level, AlertLevel::Caution);
-        // A non-finite prediction does not break a run.
+        // A non-finite prediction breaks a run: the dips before and after it are one tick each.
         let mut a = confirming_alert();
         step(&mut a, 0, 0.5);
-        step(&mut a, 25_000, f32::NAN);
-        assert_eq!(step(&mut a, 50_000, 0.5).level, AlertLevel::Caution);
+        step(&mut a, 50_000, f32::NAN);
+        assert_eq!(step(&mut a, 100_000, 0.5).level, AlertLevel::None);
+        assert_eq!(step(&mut a, 150_000, 0.5).level, AlertLevel::Caution);
     }
 
     #[test]
