@@ -154,6 +154,19 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         min_action_mps: 0.0,
         max_action_mps: a.max_action,
     };
+    // Name the command-line flag of a bad policy parameter.
+    let flag = |field: &str, target: bool| match field {
+        "sigma_mps" if target && a.target_sigma.is_some() => "--target-sigma",
+        "sigma_mps" => "--sigma",
+        "reset_probability" => "--reset-prob",
+        _ => "--max-action",
+    };
+    if let Err(e) = target.validate() {
+        bail!("{}: {}", flag(e.field, true), e.reason);
+    }
+    if let Err(e) = behaviour.validate() {
+        bail!("{}: {}", flag(e.field, false), e.reason);
+    }
     let opts = RunOptions {
         cumulant,
         command: command_line(a, cfg.steps),
