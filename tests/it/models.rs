@@ -8,7 +8,7 @@ use std::process::Command;
 
 use gvf_core::cumulant::{Cumulant, GAMMAS};
 use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
-use gvf_tests::{venv_python, workspace_root};
+use gvf_tests::{venv_python, workspace_bin, workspace_root};
 use gvf_train::card::{read_card, verify_card};
 use gvf_train::net::{GvfNet, MlpSpec};
 use gvf_train::onnx_export::{write_onnx, INPUT_NAME, OUTPUT_NAME};
@@ -304,4 +304,92 @@ fn training_perceives_like_the_daemon() {
         gvf_train::observe::training_perception(),
         gvf_safetyd::config::Config::default().perception
     );
+}
+
+/// Offline training from an LCM log: a short simulator drive recorded with the behaviour-policy
+/// driver trains the front GVF. Perceived with the simulator's rig, and with the shipped daemon
+/// config (the same vehicle), the weights are identical; with a config whose car reaches 1 m
+/// further forward they differ, so the recording vehicle's config is what perceives the log.
+#[test]
+fn training_from_a_log_perceives_with_the_recording_vehicle() {
+    let root = workspace_root();
+    let dir = temp_dir("from_log");
+    let log = dir.join("drive.lcmlog");
+    let o = Command::new(workspace_bin("gvf-tools"))
+        .current_dir(&root)
+        .args([
+            "sim",
+            "--scenario",
+            "follow-and-stop",
+            "--driver",
+            "behaviour",
+        ])
+        .args(["--seed", "3", "--duration", "20", "--out"])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let train = |name: &str, config: Option<&Path>| {
+        let out = dir.join(name);
+        let mut cmd = Command::new(workspace_bin("gvf-tools"));
+        cmd.current_dir(&root)
+            .args([
+                "train",
+                "--cumulant",
+                "front",
+                "--steps",
+                "200",
+                "--batch",
+                "32",
+            ])
+            .args([
+                "--replay",
+                "5000",
+                "--validation-episodes",
+                "1",
+                "--eval-every",
+                "100",
+            ])
+            .arg("--out")
+            .arg(&out);
+        if let Some(c) = config {
+            cmd.arg("--config").arg(c);
+        }
+        let o = cmd.arg("--from-log").arg(&log).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let card = read_card(&gvf_train::card::card_path_for(&out)).unwrap();
+        assert!(
+            card.training.transitions > 300,
+            "{name}: {:?}",
+            card.training
+        );
+        load_onnx(&out).unwrap().predict(&inputs(8, 13, 5)).unwrap()
+    };
+    let sim_rig = train("sim.onnx", None);
+    let shipped = train("shipped.onnx", Some(&root.join("config/gvf-safetyd.toml")));
+    assert_eq!(
+        sim_rig, shipped,
+        "the shipped config is the simulator's vehicle"
+    );
+    let mut longer = gvf_safetyd::config::Config::default();
+    longer.perception.geometry.front_bumper_x_m += 1.0;
+    longer.perception.geometry.length_m += 1.0;
+    let cfg = dir.join("longer.toml");
+    std::fs::write(&cfg, longer.to_toml()).unwrap();
+    assert_ne!(train("longer.onnx", Some(&cfg)), sim_rig);
+    // --config only makes sense with logs.
+    let o = Command::new(workspace_bin("gvf-tools"))
+        .args(["train", "--cumulant", "front", "--out"])
+        .arg(dir.join("x.onnx"))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--from-log"));
+    std::fs::remove_dir_all(&dir).ok();
 }

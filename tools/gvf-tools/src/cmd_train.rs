@@ -1,11 +1,14 @@
 //! `gvf-tools train`: train one GVF (front safety, rear safety or speed) with TD(0) on the
 //! simulator (or offline on LCM logs), export `models/NAME.onnx` and its model card.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use gvf_core::cumulant::Cumulant;
 use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::PerceptionParams;
+use gvf_safetyd::config::Config;
+use gvf_train::log_source::Rig;
 use gvf_train::run::{default_config, train_and_export, RunOptions};
 use gvf_train::trainer::{Progress, ProgressSink};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -55,6 +58,11 @@ pub struct TrainArgs {
     /// Behaviour policy: probability per step of a uniform random action.
     #[arg(long, default_value_t = 0.01)]
     pub reset_prob: f32,
+    /// With `--from-log`: the daemon config of the vehicle the logs were recorded on; its
+    /// `[[sensors]]` extrinsics and `[perception]` (car geometry, boxes, trackers) are used to
+    /// perceive the logs, as that daemon would. Default: the simulator's rig and car.
+    #[arg(long, value_name = "FILE", requires = "from_log")]
+    pub config: Option<PathBuf>,
     /// Largest action (target speed), m/s.
     #[arg(long, default_value_t = 35.0)]
     pub max_action: f32,
@@ -118,6 +126,9 @@ fn command_line(a: &TrainArgs, steps: u64) -> String {
         a.validation_episodes,
         a.eval_every
     );
+    if let Some(c) = &a.config {
+        s.push_str(&format!(" --config {}", c.display()));
+    }
     if !a.from_log.is_empty() {
         s.push_str(" --from-log");
         for p in &a.from_log {
@@ -126,6 +137,23 @@ fn command_line(a: &TrainArgs, steps: u64) -> String {
         }
     }
     s
+}
+
+/// The rig and perception of the vehicle whose daemon config is at `path`.
+fn log_vehicle(path: &Path) -> Result<(Rig, PerceptionParams)> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading --config {}", path.display()))?;
+    let config = Config::from_toml(&text, path)?;
+    if let Err((field, reason)) = config.validate() {
+        bail!("{}: {field}: {reason}", path.display());
+    }
+    let rig = Rig::new(
+        config
+            .sensors
+            .iter()
+            .map(|s| (s.id.clone(), s.kind, s.extrinsics)),
+    );
+    Ok((rig, config.perception))
 }
 
 /// Entry point of the `train` command.
@@ -175,6 +203,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         behaviour,
         validation_episodes: a.validation_episodes,
         from_logs: a.from_log.clone(),
+        log_vehicle: a.config.as_deref().map(log_vehicle).transpose()?,
         out: a.out.clone(),
     };
     let bar = ProgressBar::new(opts.train.steps);

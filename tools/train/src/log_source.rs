@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use gvf_core::cumulant::Cumulant;
-use gvf_core::{CloudView, EgoInput, SensorKind};
+use gvf_core::{CloudView, EgoInput, PerceptionParams, SensorKind};
 use gvf_sim::sensors::SensorSpec;
 use msg_types::channels;
 use msg_types::log::{LogEvent, LogReader};
@@ -19,7 +19,7 @@ use msg_types::{EgoState, LcmMessage, PointCloud, SimTruth};
 
 use crate::env::ActionPolicies;
 use crate::error::{Result, TrainError};
-use crate::observe::{training_perception, Observer};
+use crate::observe::Observer;
 use crate::replay::{ReplayBuffer, Transition};
 
 /// Ticks further apart than this start a new episode.
@@ -101,6 +101,7 @@ pub fn read_ticks(path: &Path, summary: &mut LogSummary) -> Result<Vec<LogTick>>
 }
 
 /// Sensor extrinsics by id.
+#[derive(Debug, Clone)]
 pub struct Rig {
     by_id: HashMap<String, (SensorKind, gvf_core::Extrinsics)>,
 }
@@ -116,6 +117,19 @@ impl Rig {
             by_id.insert(s.id.clone(), (kind, s.extrinsics));
         }
         Ok(Rig { by_id })
+    }
+
+    /// From `(sensor_id, kind, vehicle_from_sensor)` entries, e.g. a daemon config's
+    /// `[[sensors]]` (a real vehicle's rig).
+    pub fn new(
+        entries: impl IntoIterator<Item = (String, SensorKind, gvf_core::Extrinsics)>,
+    ) -> Self {
+        Rig {
+            by_id: entries
+                .into_iter()
+                .map(|(id, kind, e)| (id, (kind, e)))
+                .collect(),
+        }
     }
 
     /// The simulator's default radars and its roof LIDAR.
@@ -171,12 +185,13 @@ fn observe_tick(
 pub fn push_transitions<P: ActionPolicies>(
     cumulant: Cumulant,
     rig: &Rig,
+    perception: &PerceptionParams,
     ticks: &[LogTick],
     policies: &mut P,
     buffer: &mut ReplayBuffer,
     summary: &mut LogSummary,
 ) -> Result<()> {
-    let mut obs = Observer::new(cumulant, training_perception());
+    let mut obs = Observer::new(cumulant, *perception);
     let dim = obs.dim();
     if buffer.dim() != dim {
         return Err(TrainError::Shape(format!(
@@ -246,6 +261,7 @@ pub fn push_transitions<P: ActionPolicies>(
 pub fn load_logs<P: ActionPolicies>(
     cumulant: Cumulant,
     rig: &Rig,
+    perception: &PerceptionParams,
     paths: &[impl AsRef<Path>],
     policies: &mut P,
     buffer: &mut ReplayBuffer,
@@ -253,7 +269,15 @@ pub fn load_logs<P: ActionPolicies>(
     let mut summary = LogSummary::default();
     for p in paths {
         let ticks = read_ticks(p.as_ref(), &mut summary)?;
-        push_transitions(cumulant, rig, &ticks, policies, buffer, &mut summary)?;
+        push_transitions(
+            cumulant,
+            rig,
+            perception,
+            &ticks,
+            policies,
+            buffer,
+            &mut summary,
+        )?;
     }
     Ok(summary)
 }

@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use gvf_core::cumulant::{Cumulant, GAMMAS};
 use gvf_core::model_card::{ModelCard, TrainingInfo};
 use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::PerceptionParams;
 
 use crate::card::{build_card, card_path_for, write_card, CardInputs};
 use crate::error::{Result, TrainError};
 use crate::log_source::{load_logs, LogSummary, Rig};
-use crate::observe::schema_for;
+use crate::observe::{schema_for, training_perception};
 use crate::onnx_export::write_onnx;
 use crate::policies::CorePolicies;
 use crate::replay::ReplayBuffer;
@@ -62,6 +63,9 @@ pub struct RunOptions {
     pub validation_episodes: u64,
     /// Train offline on these logs instead of the simulator.
     pub from_logs: Vec<PathBuf>,
+    /// The vehicle the logs were recorded on: its sensor rig and perception (geometry, boxes,
+    /// trackers), e.g. from its daemon config. `None`: the simulator's rig and car.
+    pub log_vehicle: Option<(Rig, PerceptionParams)>,
     /// Output ONNX path (`models/NAME.onnx`); the card goes beside it.
     pub out: PathBuf,
     /// The command line recorded in the card.
@@ -150,10 +154,14 @@ pub fn train_and_export<S: ProgressSink>(opts: &RunOptions, sink: &mut S) -> Res
         (o, None)
     } else {
         let mut buffer = ReplayBuffer::new(cfg.replay_capacity, schema_for(opts.cumulant).len())?;
-        let rig = Rig::simulator_default()?;
+        let (rig, perception) = match &opts.log_vehicle {
+            Some((rig, perception)) => (rig.clone(), *perception),
+            None => (Rig::simulator_default()?, training_perception()),
+        };
         let summary = load_logs(
             opts.cumulant,
             &rig,
+            &perception,
             &opts.from_logs,
             &mut policies,
             &mut buffer,
