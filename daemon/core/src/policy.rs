@@ -2,8 +2,9 @@
 //!
 //! π (paper §IV-A): a_t ~ N(a_{t−1}, σ²), clamped to [a_min, a_max] — "what if I
 //! keep doing what I'm doing?". μ: a Wiener-process random walk with its own σ
-//! (the paper uses π's; a wider walk explores more) that, with probability `reset_probability` per step, jumps to a uniform random
-//! action in [a_min, a_max] and continues walking from there. Both take the
+//! (the paper uses π's; a wider walk explores more) that, with probability
+//! `reset_probability` per step, jumps to a uniform random action in
+//! [a_min, a_max] and continues walking from there. Both take the
 //! caller's seeded `rand::Rng`; parameters are serde structs (they go into model cards).
 
 use rand::Rng;
@@ -190,6 +191,8 @@ impl BehaviourPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::rngs::StdRng;
+    use rand::SeedableRng;
 
     #[test]
     fn parameters_are_validated() {
@@ -213,8 +216,6 @@ mod tests {
         };
         assert_eq!(b.validate().unwrap_err().field, "max_action_mps");
     }
-    use rand::rngs::StdRng;
-    use rand::SeedableRng;
 
     #[test]
     fn target_policy_statistics_and_bounds() {

@@ -253,6 +253,7 @@ pub fn run_case_driven(
     let mut terminated = false;
     let mut braked = false;
     let mut row_f = [0.0f32; NF];
+    let zones = training_perception().zones;
     loop {
         let t_s = env.world().map_or(0, World::time_us) as f32 * 1e-6;
         if let Some(tb) = case.brake_at_s {
@@ -273,14 +274,14 @@ pub fn run_case_driven(
         let obs = env.observer();
         let next = obs.perception();
         let (mut front_next, mut rear_next) = (next.front_cumulant(), next.rear_cumulant());
-        if let Some(c) = env.truth().and_then(|t| t.collision) {
+        let next_truth = env.truth();
+        if let Some(c) = next_truth.and_then(|t| t.collision) {
             match c {
                 gvf_sim::CollisionKind::Front => front_next = 0.0,
                 gvf_sim::CollisionKind::Rear => rear_next = 0.0,
             }
         }
-        let (front_truth_next, rear_truth_next) =
-            truth_cumulants(env.truth().as_ref(), &training_perception().zones);
+        let (front_truth_next, rear_truth_next) = truth_cumulants(next_truth.as_ref(), &zones);
         let speed_next = speed_cumulant(env.world().map_or(0.0, |w| w.ego().speed_mps) as f32);
         let nan_or = |v: Option<f32>| v.unwrap_or(f32::NAN);
         steps.push(StepRecord {
