@@ -1128,6 +1128,21 @@ fn env_secs(name: &str, default: u64) -> u64 {
         .unwrap_or(default)
 }
 
+/// The number after `key` on the daemon's exit summary line (`ticks N  deadline misses N
+/// received N ... kernel-dropped datagrams N ...`).
+fn exit_summary_count(stdout: &str, key: &str) -> i64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("ticks "))
+        .unwrap_or_else(|| panic!("no exit summary in:\n{stdout}"));
+    let mut words = line.split_whitespace();
+    words
+        .find(|w| *w == key)
+        .and_then(|_| words.next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no {key:?} count in {line:?}"))
+}
+
 fn median(v: &mut [u64]) -> u64 {
     v.sort_unstable();
     v.get(v.len() / 2).copied().unwrap_or(0)
@@ -1219,11 +1234,14 @@ fn flood_recorded_run() {
             stopped.stop_ms, stopped.status
         );
         // Every message sent was received, or lost below the daemon with at least one of its
-        // datagrams counted as dropped by the kernel.
-        let lost = summary["input_msgs"].as_i64().unwrap() - last.msgs_received;
+        // datagrams counted as dropped by the kernel. The daemon's exit summary has the final
+        // counts (the last monitor_stats_t can predate the flood's last messages).
+        let received = exit_summary_count(&stopped.stdout, "received");
+        let kernel_dropped = exit_summary_count(&stopped.stdout, "datagrams");
+        let lost = summary["input_msgs"].as_i64().unwrap() - received;
         println!(
-            "  lost below the daemon: {lost} messages; kernel-dropped datagrams {}",
-            last.udp_datagrams_dropped
+            "  lost below the daemon: {lost} messages (exit summary: received {received}); \
+             kernel-dropped datagrams {kernel_dropped}"
         );
         println!("{}", stopped.stdout);
         assert!(stopped.status.success(), "{}", stopped.stderr);
@@ -1235,9 +1253,8 @@ fn flood_recorded_run() {
             last.ticks
         );
         assert!(
-            lost >= 0 && lost <= last.udp_datagrams_dropped,
-            "messages lost uncounted: {lost} lost, {} datagrams counted",
-            last.udp_datagrams_dropped
+            lost >= 0 && lost <= kernel_dropped,
+            "messages lost uncounted: {lost} lost, {kernel_dropped} datagrams counted"
         );
         assert!(fresh * 10 >= n * 9, "ticks on old data: {fresh} of {n}");
         assert!(
@@ -1597,4 +1614,65 @@ fn daemon_runs_unprivileged() {
             "output not written by nobody"
         );
     }
+}
+
+/// Receive `n` ego states published while the receive side handles nothing (the receive thread
+/// not scheduled), then handle them all: what reached the decoder, and the newest queued one.
+fn starved_receive(lcm_queue_messages: usize, n: i64) -> (u64, u64, Option<i64>) {
+    use gvf_safetyd::clock::{Clock, MockClock};
+    use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
+    use std::sync::Arc;
+
+    let config = Config::default();
+    let counters = Arc::new(InputCounters::default());
+    let decoder = InputDecoder::new(&config, counters.clone());
+    let handover = gvf_safetyd::bus::HandOver::new(config.sensors.len(), 64, 1 << 20);
+    let clock: Arc<dyn Clock> = Arc::new(MockClock::new(1_000_000));
+    let mut lcm =
+        gvf_safetyd::bus::receiver(&decoder, &handover, &clock, false, lcm_queue_messages).unwrap();
+    let mut publisher = gvf_safetyd::lcm_publish::LcmPublisher::new().unwrap();
+    for k in 1..=n {
+        let ego = EgoState {
+            utime: k,
+            ..Default::default()
+        };
+        publisher.publish("EGO_STATE", &ego.encode()).unwrap();
+    }
+    // liblcm's own thread has read them off the socket by now.
+    std::thread::sleep(Duration::from_millis(300));
+    while lcm.handle_timeout(Duration::from_millis(200)).unwrap() {}
+    let newest = handover.drain().last().map(|m| match m {
+        InputMsg::Ego { ego, .. } => ego.utime,
+        InputMsg::Cloud { .. } => -1,
+    });
+    let c = counters.snapshot();
+    (c.received, c.dropped, newest)
+}
+
+/// S10: liblcm drops the newest message, uncounted, when the subscription's queue is full, which
+/// happens when the receive thread is not scheduled for a while. With the daemon's queue size
+/// (`bus.lcm_queue_messages`, 256) 200 messages published meanwhile all reach the decoder, the
+/// hand-over queue (64) keeps the newest and counts the rest as dropped; with liblcm's default
+/// of 30 most are lost before the daemon sees them, the newest among them.
+#[test]
+fn a_starved_receive_thread_loses_nothing_inside_liblcm() {
+    in_netns_with_url(
+        module_path!(),
+        "a_starved_receive_thread_loses_nothing_inside_liblcm",
+        Some(BIG_URL),
+        || {
+            let (received, dropped, newest) =
+                starved_receive(Config::default().bus.lcm_queue_messages, 200);
+            assert_eq!(received, 200, "messages lost inside liblcm");
+            assert_eq!(dropped, 200 - 64, "hand-over drops not counted");
+            assert_eq!(newest, Some(200), "the newest message was not kept");
+            let (received, _, newest) = starved_receive(30, 200);
+            eprintln!("liblcm's default queue: {received} of 200 received, newest {newest:?}");
+            assert!(received < 200, "liblcm's default queue kept everything");
+            assert!(
+                newest < Some(200),
+                "liblcm kept the newest with a full queue"
+            );
+        },
+    );
 }

@@ -1,18 +1,20 @@
-//! LCM I/O. Each thread creates its own instance: the receive thread ([`spawn_receiver`]) an
-//! `lcm::Lcm` of the `lcm` crate, the tick thread's publisher ([`LcmSink`]) an
-//! [`LcmPublisher`] on liblcm's C API (publishing from the encode buffer without allocating).
+//! LCM I/O. Each thread creates its own instance on liblcm's C API: the receive thread
+//! ([`spawn_receiver`]) an [`LcmReceiver`], the tick thread's publisher ([`LcmSink`]) an
+//! [`LcmPublisher`] (publishing from the encode buffer without allocating).
 //!
-//! Receiving: every input channel is subscribed with [`RawBytes`], whose `decode_with_hash`
-//! takes the raw bytes (so nothing is dropped silently by the crate); decoding is ours. A last
-//! catch-all subscription (`.*`, [`AnyMsg`], which copies nothing) sees every message; LCM
-//! dispatches to subscriptions in subscription order, so when no input or own-output handler
-//! ran before it, the message was on an unknown channel and is counted. Decoded inputs go to the
+//! Receiving: one subscription to every channel hands the channel name and the raw bytes to
+//! [`receiver`]'s handler, which classifies the channel and decodes inputs itself (so nothing
+//! is dropped silently by a binding), counts unknown channels, and passes decoded inputs to the
 //! tick through the [`HandOver`] queues, which drop the oldest of a stream when full (counted),
 //! so the receiver never blocks on the tick.
+//!
+//! liblcm's own receive thread reassembles messages and queues them for this thread. A message
+//! that finds the subscription's queue full is dropped by liblcm, uncounted: the newest, not
+//! the oldest. liblcm's default of 30 messages filled whenever this thread was not scheduled for
+//! ~50 ms of a 10× flood, so the queue is `bus.lcm_queue_messages` (256: 4 s of a 20 Hz
+//! two-sensor vehicle, 0.4 s of a 10× flood), and with a single subscription there is a single
+//! queue that decides.
 
-use std::cell::Cell;
-use std::io::{Read, Write};
-use std::rc::Rc;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -22,55 +24,13 @@ use crate::clock::Clock;
 pub use crate::handover::HandOver;
 use crate::input::{ChannelClass, InputDecoder};
 use crate::lcm_publish::LcmPublisher;
+pub use crate::lcm_receive::LcmReceiver;
 use crate::sink::OutputSink;
 use crate::stop::StopSignal;
 
 /// How long one `lcm_handle_timeout` waits for a message: bounds how long the receive thread
 /// takes to notice a stop request when the bus is quiet.
 pub const RECEIVE_TIMEOUT: Duration = Duration::from_millis(20);
-
-/// A message's raw bytes (fingerprint + body).
-#[derive(Debug, Clone, Default)]
-pub struct RawBytes(pub Vec<u8>);
-
-impl lcm::Message for RawBytes {
-    fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
-        Ok(self.0.clone())
-    }
-    fn decode_with_hash(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        let mut v = Vec::new();
-        buffer.read_to_end(&mut v)?;
-        Ok(RawBytes(v))
-    }
-    fn encode(&self, buffer: &mut dyn Write) -> std::io::Result<()> {
-        buffer.write_all(&self.0)
-    }
-    fn decode(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Self::decode_with_hash(buffer)
-    }
-    fn size(&self) -> usize {
-        self.0.len()
-    }
-}
-
-/// Any message, contents ignored (for the catch-all subscription; copies nothing).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct AnyMsg;
-
-impl lcm::Message for AnyMsg {
-    fn decode_with_hash(_buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Ok(AnyMsg)
-    }
-    fn encode(&self, _buffer: &mut dyn Write) -> std::io::Result<()> {
-        Ok(())
-    }
-    fn decode(_buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Ok(AnyMsg)
-    }
-    fn size(&self) -> usize {
-        0
-    }
-}
 
 /// Why the bus could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -93,71 +53,68 @@ pub fn current_url() -> String {
     std::env::var("LCM_DEFAULT_URL").unwrap_or_default()
 }
 
-fn new_lcm() -> Result<lcm::Lcm, BusError> {
-    lcm::Lcm::new().map_err(|e| BusError::Create {
-        url: current_url(),
-        reason: e.to_string(),
+/// The receive thread's LCM instance (on `LCM_DEFAULT_URL`): one subscription to every
+/// channel, liblcm holding at most `lcm_queue_messages` undelivered messages for it. Each message
+/// is classified by its channel: inputs are decoded into `handover` (which drops the oldest of
+/// a stream when full, counted), the daemon's own outputs are ignored, anything else is counted
+/// as an unknown channel.
+pub fn receiver(
+    decoder: &InputDecoder,
+    handover: &HandOver,
+    clock: &Arc<dyn Clock>,
+    keep_raw: bool,
+    lcm_queue_messages: usize,
+) -> Result<LcmReceiver, BusError> {
+    let (d, q, c) = (decoder.clone(), handover.clone(), clock.clone());
+    let handler = move |channel: Option<&str>, data: &[u8]| {
+        let class = channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch));
+        match class {
+            ChannelClass::SensorPoints | ChannelClass::EgoState => {
+                if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
+                    if keep_raw {
+                        msg.set_raw(data.to_vec());
+                    }
+                    for _ in 0..q.push(msg) {
+                        d.counters().count_dropped();
+                    }
+                }
+            }
+            ChannelClass::OwnOutput => {}
+            ChannelClass::Unknown => d.counters().count_unknown_channel(),
+        }
+    };
+    LcmReceiver::new(None, lcm_queue_messages, Box::new(handler)).map_err(|reason| {
+        BusError::Create {
+            url: current_url(),
+            reason,
+        }
     })
 }
 
-/// Start the receive thread: it creates its own `Lcm`, subscribes, and runs until `stop`.
-/// It reports set-up success or failure before returning. With `keep_raw` every decoded input
-/// keeps its encoded bytes (the daemon records its run, [`crate::record`]).
+/// Start the receive thread: it creates its own `Lcm`, subscribes (each subscription's liblcm
+/// queue holding `lcm_queue_messages`), and runs until `stop`. It reports set-up success or
+/// failure before returning. With `keep_raw` every decoded input keeps its encoded bytes (the
+/// daemon records its run, [`crate::record`]).
 pub fn spawn_receiver(
     decoder: InputDecoder,
     handover: HandOver,
     clock: Arc<dyn Clock>,
     stop: Arc<StopSignal>,
     keep_raw: bool,
+    lcm_queue_messages: usize,
 ) -> Result<JoinHandle<()>, BusError> {
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), BusError>>(1);
     let handle = std::thread::Builder::new()
         .name("gvf-recv".into())
         .spawn(move || {
-            let mut lcm = match new_lcm() {
+            let mut lcm = match receiver(&decoder, &handover, &clock, keep_raw, lcm_queue_messages)
+            {
                 Ok(l) => l,
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
                     return;
                 }
             };
-            let handled = Rc::new(Cell::new(false));
-            let [points, ego] = decoder.input_channels();
-            let inputs = [
-                (points.to_string(), ChannelClass::SensorPoints),
-                (ego.to_string(), ChannelClass::EgoState),
-            ];
-            for (channel, class) in inputs {
-                let (d, h, q, c) = (
-                    decoder.clone(),
-                    handled.clone(),
-                    handover.clone(),
-                    clock.clone(),
-                );
-                // LCM's own per-subscription queue keeps its default (30 messages): the
-                // catch-all below has the same, so both see the same messages.
-                lcm.subscribe(&channel, move |raw: RawBytes| {
-                    h.set(true);
-                    if let Some(mut msg) = d.decode_input(class, &raw.0, c.now_us()) {
-                        if keep_raw {
-                            msg.set_raw(raw.0);
-                        }
-                        for _ in 0..q.push(msg) {
-                            d.counters().count_dropped();
-                        }
-                    }
-                });
-            }
-            for channel in decoder.output_channels().clone() {
-                let h = handled.clone();
-                lcm.subscribe(&channel, move |_: AnyMsg| h.set(true));
-            }
-            let (d, h) = (decoder.clone(), handled.clone());
-            lcm.subscribe(".*", move |_: AnyMsg| {
-                if !h.replace(false) {
-                    d.counters().count_unknown_channel();
-                }
-            });
             let _ = ready_tx.send(Ok(()));
             let mut next_drops_us = clock.now_us();
             while !stop.is_requested() {
@@ -169,11 +126,9 @@ pub fn spawn_receiver(
                         Ordering::Relaxed,
                     );
                 }
-                if let Err(e) = lcm.handle_timeout(RECEIVE_TIMEOUT) {
-                    if !e.to_string().contains("Timeout") {
-                        // A provider error (or the end of a file:// log): do not spin.
-                        std::thread::sleep(Duration::from_millis(20));
-                    }
+                if lcm.handle_timeout(RECEIVE_TIMEOUT).is_err() {
+                    // A provider error (or the end of a file:// log): do not spin.
+                    std::thread::sleep(Duration::from_millis(20));
                 }
             }
         })

@@ -77,6 +77,11 @@ pub struct BusConfig {
     pub default_url: String,
     /// Allow a udpm:// URL whose ttl is not 0 (multicast leaving the host).
     pub allow_nonzero_ttl: bool,
+    /// Messages liblcm may hold for each of the receive thread's subscriptions while that thread
+    /// is not scheduled (liblcm's default is 30; when a subscription's queue is full liblcm
+    /// drops the newest message, uncounted). Memory held is at most about this many messages of
+    /// each subscribed stream.
+    pub lcm_queue_messages: usize,
     /// Input: `point_cloud_t`.
     pub sensor_points_channel: String,
     /// Input: `ego_state_t`.
@@ -215,6 +220,7 @@ impl Default for BusConfig {
         Self {
             default_url: "udpm://239.255.76.67:7667?ttl=0".into(),
             allow_nonzero_ttl: false,
+            lcm_queue_messages: 256,
             sensor_points_channel: msg_types::channels::SENSOR_POINTS.into(),
             ego_state_channel: msg_types::channels::EGO_STATE.into(),
             acc_command_channel: msg_types::channels::ACC_COMMAND.into(),
@@ -440,6 +446,9 @@ impl Config {
         }
         if !(self.tick.late_threshold_ms.is_finite() && self.tick.late_threshold_ms >= 0.0) {
             return bad("tick.late_threshold_ms", "must be >= 0".into());
+        }
+        if !(1..=10_000).contains(&self.bus.lcm_queue_messages) {
+            return bad("bus.lcm_queue_messages", "must be in 1..=10000".into());
         }
         if !(1..=100_000).contains(&self.tick.input_queue_capacity) {
             return bad("tick.input_queue_capacity", "must be in 1..=100000".into());

@@ -1,31 +1,14 @@
 //! The tick thread's LCM publisher: its own `lcm_t` (liblcm's C API, on `LCM_DEFAULT_URL` like
-//! the receive side's `lcm::Lcm`) publishing already-encoded messages straight from the
-//! caller's buffer. The `lcm` crate's `publish` allocates a `CString` for the channel and a copy
-//! of the message on every call; here channel names are turned into C strings once (the daemon
-//! has four output channels) and the bytes go to `lcm_publish` as they are, so a steady-state
-//! tick publishes without touching the heap.
+//! the receive side's [`crate::lcm_receive::LcmReceiver`]) publishing already-encoded messages
+//! straight from the caller's buffer. The `lcm` crate's `publish` allocates a `CString` for the
+//! channel and a copy of the message on every call; here channel names are turned into C
+//! strings once (the daemon has four output channels) and the bytes go to `lcm_publish` as they
+//! are, so a steady-state tick publishes without touching the heap.
 
-use std::ffi::{c_char, c_int, c_uint, c_void, CString};
+use std::ffi::{c_char, c_uint, CString};
 use std::ptr::NonNull;
 
-/// liblcm's opaque instance.
-#[repr(C)]
-struct LcmT {
-    _private: [u8; 0],
-}
-
-// liblcm, linked by the `lcm` crate's build script; these are its stable public C API
-// (lcm/lcm.h: `lcm_create`, `lcm_destroy`, `lcm_publish`).
-extern "C" {
-    fn lcm_create(provider: *const c_char) -> *mut LcmT;
-    fn lcm_destroy(lcm: *mut LcmT);
-    fn lcm_publish(
-        lcm: *mut LcmT,
-        channel: *const c_char,
-        data: *const c_void,
-        len: c_uint,
-    ) -> c_int;
-}
+use crate::lcm_ffi::{lcm_create, lcm_destroy, lcm_publish, LcmT};
 
 /// Channel C strings kept; more distinct channels than this are an error (the daemon has 4).
 const MAX_CHANNELS: usize = 16;

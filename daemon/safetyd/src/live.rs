@@ -218,6 +218,7 @@ pub fn run_live(
         clock.clone(),
         stop.clone(),
         record.is_some(),
+        config.bus.lcm_queue_messages,
     )?;
 
     let period_us = config.period_us();

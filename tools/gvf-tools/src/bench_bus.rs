@@ -23,8 +23,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
+use crate::sim_bus::RawBytes;
 use anyhow::{bail, Context, Result};
-use gvf_safetyd::bus::RawBytes;
 use gvf_safetyd::clock::{Clock, MonotonicClock};
 use gvf_safetyd::Config;
 use gvf_tests::ChildGuard;

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Any message as raw bytes (fingerprint + body); decoding is done with `msg_types`.
 #[derive(Debug, Clone, Default)]
-struct RawBytes(Vec<u8>);
+pub struct RawBytes(pub Vec<u8>);
 
 impl lcm::Message for RawBytes {
     fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
