@@ -455,6 +455,10 @@ fn adversarial_inputs_are_counted_exactly_and_outputs_stay_valid() {
                     last.msgs_received
                 ));
             }
+            // The bus witness saw every input message the decoder did, and no other.
+            if last.msgs_undelivered != 0 {
+                mismatches.push(format!("msgs_undelivered: {}", last.msgs_undelivered));
+            }
             let malformed: i64 = [
                 "msgs_bad_fingerprint",
                 "msgs_truncated",
@@ -1233,14 +1237,17 @@ fn flood_recorded_run() {
             "  SIGTERM stop: {:.1} ms, exit {:?}",
             stopped.stop_ms, stopped.status
         );
-        // Every message sent was received, or lost below the daemon with at least one of its
-        // datagrams counted as dropped by the kernel. The daemon's exit summary has the final
-        // counts (the last monitor_stats_t can predate the flood's last messages).
+        // Every message sent was received, or lost below the daemon and counted: seen by the bus
+        // witness but never decoded (inside liblcm), or with a datagram dropped by the kernel.
+        // The daemon's exit summary has the final counts (the last monitor_stats_t can predate
+        // the flood's last messages).
         let received = exit_summary_count(&stopped.stdout, "received");
         let kernel_dropped = exit_summary_count(&stopped.stdout, "datagrams");
+        let undelivered = exit_summary_count(&stopped.stdout, "undelivered");
         let lost = summary["input_msgs"].as_i64().unwrap() - received;
         println!(
             "  lost below the daemon: {lost} messages (exit summary: received {received}); \
+             undelivered (seen by the bus witness, never decoded) {undelivered}; \
              kernel-dropped datagrams {kernel_dropped}"
         );
         println!("{}", stopped.stdout);
@@ -1253,8 +1260,9 @@ fn flood_recorded_run() {
             last.ticks
         );
         assert!(
-            lost >= 0 && lost <= kernel_dropped,
-            "messages lost uncounted: {lost} lost, {kernel_dropped} datagrams counted"
+            lost >= 0 && lost <= undelivered + kernel_dropped,
+            "messages lost uncounted: {lost} lost, {undelivered} undelivered and \
+             {kernel_dropped} datagrams counted"
         );
         assert!(fresh * 10 >= n * 9, "ticks on old data: {fresh} of {n}");
         assert!(
@@ -1617,8 +1625,12 @@ fn daemon_runs_unprivileged() {
 }
 
 /// Receive `n` ego states published while the receive side handles nothing (the receive thread
-/// not scheduled), then handle them all: what reached the decoder, and the newest queued one.
-fn starved_receive(lcm_queue_messages: usize, n: i64) -> (u64, u64, Option<i64>) {
+/// not scheduled), then handle them all: the counts (with the bus witness's), and the newest
+/// queued message.
+fn starved_receive(
+    lcm_queue_messages: usize,
+    n: i64,
+) -> (gvf_safetyd::input::InputCounts, Option<i64>) {
     use gvf_safetyd::clock::{Clock, MockClock};
     use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
     use std::sync::Arc;
@@ -1630,6 +1642,12 @@ fn starved_receive(lcm_queue_messages: usize, n: i64) -> (u64, u64, Option<i64>)
     let clock: Arc<dyn Clock> = Arc::new(MockClock::new(1_000_000));
     let mut lcm =
         gvf_safetyd::bus::receiver(&decoder, &handover, &clock, false, lcm_queue_messages).unwrap();
+    let (group, port) = gvf_safetyd::lcm_witness::udpm_endpoint(BIG_URL).unwrap();
+    let stop = Arc::new(gvf_safetyd::stop::StopSignal::default());
+    let witness = gvf_safetyd::lcm_witness::Witness::open(group, port)
+        .unwrap()
+        .spawn(decoder.clone(), stop.clone())
+        .unwrap();
     let mut publisher = gvf_safetyd::lcm_publish::LcmPublisher::new().unwrap();
     for k in 1..=n {
         let ego = EgoState {
@@ -1645,8 +1663,9 @@ fn starved_receive(lcm_queue_messages: usize, n: i64) -> (u64, u64, Option<i64>)
         InputMsg::Ego { ego, .. } => ego.utime,
         InputMsg::Cloud { .. } => -1,
     });
-    let c = counters.snapshot();
-    (c.received, c.dropped, newest)
+    stop.request();
+    witness.join().unwrap();
+    (counters.snapshot(), newest)
 }
 
 /// S10: liblcm drops the newest message, uncounted, when the subscription's queue is full, which
@@ -1661,18 +1680,22 @@ fn a_starved_receive_thread_loses_nothing_inside_liblcm() {
         "a_starved_receive_thread_loses_nothing_inside_liblcm",
         Some(BIG_URL),
         || {
-            let (received, dropped, newest) =
-                starved_receive(Config::default().bus.lcm_queue_messages, 200);
-            assert_eq!(received, 200, "messages lost inside liblcm");
-            assert_eq!(dropped, 200 - 64, "hand-over drops not counted");
+            let (c, newest) = starved_receive(Config::default().bus.lcm_queue_messages, 200);
+            assert_eq!(c.received, 200, "messages lost inside liblcm");
+            assert_eq!(c.dropped, 200 - 64, "hand-over drops not counted");
             assert_eq!(newest, Some(200), "the newest message was not kept");
-            let (received, _, newest) = starved_receive(30, 200);
-            eprintln!("liblcm's default queue: {received} of 200 received, newest {newest:?}");
-            assert!(received < 200, "liblcm's default queue kept everything");
+            assert_eq!((c.witnessed, c.undelivered()), (200, 0));
+            // liblcm's default queue loses most of them, the newest among them; the witness
+            // counts every one that never reached the decoder.
+            let (c, newest) = starved_receive(30, 200);
+            eprintln!("liblcm's default queue: {c:?}, newest {newest:?}");
+            assert!(c.received < 200, "liblcm's default queue kept everything");
             assert!(
                 newest < Some(200),
                 "liblcm kept the newest with a full queue"
             );
+            assert_eq!(c.witnessed, 200);
+            assert_eq!(c.undelivered(), 200 - c.received);
         },
     );
 }

@@ -91,8 +91,9 @@ pub fn receiver(
     })
 }
 
-/// Start the receive thread: it creates its own `Lcm`, subscribes (each subscription's liblcm
-/// queue holding `lcm_queue_messages`), and runs until `stop`. It reports set-up success or
+/// Start the receive thread: it creates its own [`receiver`] (liblcm's queue holding
+/// `lcm_queue_messages`) and runs until `stop`, reading the kernel's drop count of the
+/// process's UDP sockets but `witness_inode` once a second. It reports set-up success or
 /// failure before returning. With `keep_raw` every decoded input keeps its encoded bytes (the
 /// daemon records its run, [`crate::record`]).
 pub fn spawn_receiver(
@@ -102,6 +103,7 @@ pub fn spawn_receiver(
     stop: Arc<StopSignal>,
     keep_raw: bool,
     lcm_queue_messages: usize,
+    witness_inode: Option<u64>,
 ) -> Result<JoinHandle<()>, BusError> {
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), BusError>>(1);
     let handle = std::thread::Builder::new()
@@ -122,7 +124,7 @@ pub fn spawn_receiver(
                 if now_us >= next_drops_us {
                     next_drops_us = now_us + 1_000_000;
                     decoder.counters().kernel_dropped.store(
-                        crate::socket_drops::udp_drops_of_this_process(),
+                        crate::socket_drops::udp_drops_of_this_process(witness_inode),
                         Ordering::Relaxed,
                     );
                 }

@@ -34,6 +34,8 @@ pub struct InputCounters {
     /// Datagrams the kernel dropped on the daemon's UDP sockets (receive buffer full), as last
     /// read by the receive thread ([`crate::socket_drops`]).
     pub kernel_dropped: AtomicU64,
+    /// Messages on input channels seen by the bus witness ([`crate::lcm_witness`]; 0 without).
+    pub witnessed: AtomicU64,
 }
 
 /// A snapshot of [`InputCounters`].
@@ -55,9 +57,17 @@ pub struct InputCounts {
     pub dropped: u64,
     /// See [`InputCounters::kernel_dropped`].
     pub kernel_dropped: u64,
+    /// See [`InputCounters::witnessed`].
+    pub witnessed: u64,
 }
 
 impl InputCounts {
+    /// Input messages the witness saw that the decoder did not: lost inside liblcm (its queue
+    /// full, or a later fragment dropped) or still queued there. 0 without a witness.
+    pub fn undelivered(&self) -> u64 {
+        self.witnessed.saturating_sub(self.received)
+    }
+
     /// All malformed messages.
     pub fn malformed(&self) -> u64 {
         self.bad_fingerprint + self.truncated + self.inconsistent
@@ -91,6 +101,7 @@ impl InputCounters {
             unknown_sensor: l(&self.unknown_sensor),
             dropped: l(&self.dropped),
             kernel_dropped: l(&self.kernel_dropped),
+            witnessed: l(&self.witnessed),
         }
     }
 }
@@ -414,6 +425,7 @@ mod tests {
                 unknown_sensor: 1,
                 dropped: 0,
                 kernel_dropped: 0,
+                witnessed: 0,
             }
         );
         assert_eq!(c.malformed(), 3);

@@ -20,6 +20,7 @@ pub mod latch;
 pub mod lcm_ffi;
 pub mod lcm_publish;
 pub mod lcm_receive;
+pub mod lcm_witness;
 pub mod live;
 pub mod model;
 pub mod monitor;

@@ -15,6 +15,7 @@ use crate::clock::{Clock, MonotonicClock};
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{InputCounters, InputCounts, InputDecoder};
+use crate::lcm_witness::{udpm_endpoint, Witness};
 use crate::monitor::fill_monitor_stats;
 use crate::pipeline::{Models, Pipeline, TickContext, TickCounts};
 use crate::record::{RecordSummary, RecordingSink};
@@ -212,14 +213,23 @@ pub fn run_live(
         Some(path) => LiveSink::Recording(RecordingSink::create(lcm_sink, path, config)?),
         None => LiveSink::Bus(lcm_sink),
     };
+    let witness = open_witness();
     let receiver = spawn_receiver(
-        decoder,
+        decoder.clone(),
         handover.clone(),
         clock.clone(),
         stop.clone(),
         record.is_some(),
         config.bus.lcm_queue_messages,
+        witness.as_ref().map(Witness::inode),
     )?;
+    let witness = witness.and_then(|w| match w.spawn(decoder, stop.clone()) {
+        Ok(thread) => Some(thread),
+        Err(e) => {
+            tracing::warn!(error = %e, "bus witness not started: msgs_undelivered stays 0");
+            None
+        }
+    });
 
     let period_us = config.period_us();
     let start_us = (clock.now_us() / period_us + 1) * period_us;
@@ -240,6 +250,9 @@ pub fn run_live(
     .run(start_us, None, sink.as_dyn(), &mut telemetry);
     stop.request();
     join_bounded(receiver, RECEIVER_JOIN_TIMEOUT);
+    if let Some(w) = witness {
+        join_bounded(w, RECEIVER_JOIN_TIMEOUT);
+    }
     let record = match sink {
         LiveSink::Recording(r) => {
             let (_, summary) = r.finish()?;
@@ -260,6 +273,16 @@ pub fn run_live(
         deadline_misses: totals.deadline_misses,
         record,
     })
+}
+
+/// The bus witness for a `udpm://` bus (`LCM_DEFAULT_URL`, liblcm's default when unset); `None`
+/// for other providers or when its socket cannot be opened (then `msgs_undelivered` stays 0).
+fn open_witness() -> Option<Witness> {
+    let url = crate::bus::current_url();
+    let (group, port) = udpm_endpoint(if url.is_empty() { "udpm://" } else { &url })?;
+    Witness::open(group, port)
+        .map_err(|e| tracing::warn!(error = %e, %url, "bus witness socket not opened: msgs_undelivered stays 0"))
+        .ok()
 }
 
 /// The live outputs: the bus, or the bus and the run's record.
@@ -284,7 +307,7 @@ fn join_bounded(thread: JoinHandle<()>, timeout: Duration) {
         if Instant::now() >= deadline {
             tracing::warn!(
                 timeout_ms = timeout.as_millis() as u64,
-                "receive thread still busy at stop; not waiting for it"
+                "receive-side thread still busy at stop; not waiting for it"
             );
             return;
         }

@@ -35,6 +35,7 @@ pub fn fill_monitor_stats(
         msgs_future: c(tick.latch.future),
         msgs_dropped: c(input.dropped + tick.latch_dropped),
         udp_datagrams_dropped: c(input.kernel_dropped),
+        msgs_undelivered: c(input.undelivered()),
         points_nonfinite: c(tick.latch.points_nonfinite),
         fail_safe_entries: c(tick.fail_safe_entries),
         tick_compute_p50_us: compute.p50_us,

@@ -7,9 +7,13 @@
 use std::collections::HashSet;
 use std::path::Path;
 
-/// Total kernel drops on this process's UDP sockets (0 where `/proc` is not readable).
-pub fn udp_drops_of_this_process() -> u64 {
-    let inodes = socket_inodes(Path::new("/proc/self/fd"));
+/// Total kernel drops on this process's UDP sockets but `except` (the bus witness's own socket,
+/// [`crate::lcm_witness`]); 0 where `/proc` is not readable.
+pub fn udp_drops_of_this_process(except: Option<u64>) -> u64 {
+    let mut inodes = socket_inodes(Path::new("/proc/self/fd"));
+    if let Some(inode) = except {
+        inodes.remove(&inode);
+    }
     if inodes.is_empty() {
         return 0;
     }
@@ -18,6 +22,19 @@ pub fn udp_drops_of_this_process() -> u64 {
         .filter_map(|p| std::fs::read_to_string(p).ok())
         .map(|text| drops_of(&text, &inodes))
         .sum()
+}
+
+/// The inode of the socket (or any file) open as `fd`; 0 if `fstat` fails.
+pub fn inode_of(fd: std::os::fd::RawFd) -> u64 {
+    // SAFETY: fstat into a zeroed local; an invalid descriptor only makes it fail.
+    unsafe {
+        let mut st: libc::stat = std::mem::zeroed();
+        if libc::fstat(fd, &mut st) == 0 {
+            st.st_ino
+        } else {
+            0
+        }
+    }
 }
 
 /// Inodes of the sockets open in `fd_dir` (symlinks `socket:[N]`).
@@ -96,6 +113,10 @@ mod tests {
         for _ in 0..200 {
             let _ = tx.send_to(&payload, rx.local_addr().unwrap());
         }
-        assert!(udp_drops_of_this_process() > 0);
+        let all = udp_drops_of_this_process(None);
+        assert!(all > 0);
+        // Other tests' sockets may drop too, but never this one's share once it is left out.
+        let without = udp_drops_of_this_process(Some(inode_of(rx.as_raw_fd())));
+        assert!(without < all, "{without} of {all}");
     }
 }

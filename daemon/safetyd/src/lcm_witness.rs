@@ -1,0 +1,225 @@
+//! The bus witness: a second UDP socket on the daemon's LCM multicast group that reads only
+//! the LCM header of each datagram and counts the messages on the daemon's input channels.
+//! liblcm drops a message, uncounted, when its queue for the receive thread is full
+//! ([`crate::bus`]); witnessed − decoded is what never reached the decoder, reported as
+//! `monitor_stats_t.msgs_undelivered` (exact once the bus is quiet; while messages flow it
+//! also includes those still queued inside liblcm).
+//!
+//! LCM's UDP wire format: a short message is one datagram `"LC02"`, sequence number, channel
+//! (NUL-terminated), payload; a long one is fragmented into `"LC03"` datagrams (sequence number,
+//! message size, fragment offset, fragment number, fragment count, all big-endian), and only
+//! fragment 0 carries the channel. So one message is one `LC02` datagram or one `LC03`
+//! fragment 0; a message whose fragment 0 the kernel dropped is counted by neither side (the
+//! kernel's drop count covers it). Only `udpm://` URLs have a witness.
+
+use std::io;
+use std::net::{Ipv4Addr, UdpSocket};
+use std::os::fd::{AsRawFd, FromRawFd};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crate::input::{ChannelClass, InputDecoder};
+use crate::stop::StopSignal;
+
+/// liblcm's default multicast group and port (`udpm://` with no address).
+pub const DEFAULT_GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 76, 67);
+/// See [`DEFAULT_GROUP`].
+pub const DEFAULT_PORT: u16 = 7667;
+
+const MAGIC_SHORT: u32 = 0x4c43_3032; // "LC02"
+const MAGIC_FRAGMENT: u32 = 0x4c43_3033; // "LC03"
+/// Header bytes before the channel: LC02 magic + sequence number.
+const SHORT_HEADER: usize = 8;
+/// LC03: magic, sequence number, message size, fragment offset, fragment no, fragment count.
+const FRAGMENT_HEADER: usize = 20;
+/// Enough for either header and the longest LCM channel name (63) with its NUL.
+const READ_BYTES: usize = FRAGMENT_HEADER + 64;
+/// Receive buffer asked for (the kernel caps it at `net.core.rmem_max`): the witness reads
+/// fast, but a 2.6 MB cloud arrives as ~40 datagrams at once.
+const RECEIVE_BUFFER_BYTES: libc::c_int = 4 << 20;
+/// How long one read waits: bounds how long the witness takes to notice a stop request.
+const READ_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// The multicast group and port of a `udpm://` URL; `None` for other providers or a URL
+/// liblcm would not accept either.
+pub fn udpm_endpoint(url: &str) -> Option<(Ipv4Addr, u16)> {
+    let target = url.strip_prefix("udpm://")?;
+    let target = target.split('?').next().unwrap_or("");
+    if target.is_empty() {
+        return Some((DEFAULT_GROUP, DEFAULT_PORT));
+    }
+    let (group, port) = match target.split_once(':') {
+        Some((g, p)) => (g, p.parse().ok()?),
+        None => (target, DEFAULT_PORT),
+    };
+    let group: Ipv4Addr = group.parse().ok()?;
+    group.is_multicast().then_some((group, port))
+}
+
+/// The channel of the message a datagram starts, if it starts one (`LC02`, or `LC03` fragment
+/// 0); `None` for later fragments and anything that is not LCM.
+pub fn channel_of(datagram: &[u8]) -> Option<&[u8]> {
+    let word = |at: usize| -> Option<u32> {
+        Some(u32::from_be_bytes(
+            datagram.get(at..at + 4)?.try_into().ok()?,
+        ))
+    };
+    let start = match word(0)? {
+        MAGIC_SHORT => SHORT_HEADER,
+        MAGIC_FRAGMENT => {
+            let fragment_no = u16::from_be_bytes(datagram.get(16..18)?.try_into().ok()?);
+            if fragment_no != 0 {
+                return None;
+            }
+            FRAGMENT_HEADER
+        }
+        _ => return None,
+    };
+    let rest = datagram.get(start..)?;
+    let end = rest.iter().position(|&b| b == 0)?;
+    Some(&rest[..end])
+}
+
+/// The witness's socket, bound and joined to the group.
+pub struct Witness {
+    socket: UdpSocket,
+}
+
+impl Witness {
+    /// A socket on `group:port` sharing the port with liblcm's (both set `SO_REUSEADDR`).
+    pub fn open(group: Ipv4Addr, port: u16) -> io::Result<Self> {
+        let check = |rc: libc::c_int| {
+            if rc < 0 {
+                Err(io::Error::last_os_error())
+            } else {
+                Ok(rc)
+            }
+        };
+        // SAFETY: plain socket calls on a descriptor owned by this function (and then by
+        // `UdpSocket`, which closes it); every pointer passed points to a live local of the size
+        // given.
+        unsafe {
+            let fd = check(libc::socket(
+                libc::AF_INET,
+                libc::SOCK_DGRAM | libc::SOCK_CLOEXEC,
+                0,
+            ))?;
+            let socket = UdpSocket::from_raw_fd(fd);
+            let set = |level, name, value: libc::c_int| {
+                check(libc::setsockopt(
+                    fd,
+                    level,
+                    name,
+                    (&value as *const libc::c_int).cast(),
+                    std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+                ))
+            };
+            set(libc::SOL_SOCKET, libc::SO_REUSEADDR, 1)?;
+            set(libc::SOL_SOCKET, libc::SO_RCVBUF, RECEIVE_BUFFER_BYTES)?;
+            let addr = libc::sockaddr_in {
+                sin_family: libc::AF_INET as libc::sa_family_t,
+                sin_port: port.to_be(),
+                sin_addr: libc::in_addr {
+                    s_addr: u32::from(Ipv4Addr::UNSPECIFIED).to_be(),
+                },
+                sin_zero: [0; 8],
+            };
+            check(libc::bind(
+                fd,
+                (&addr as *const libc::sockaddr_in).cast(),
+                std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
+            ))?;
+            socket.join_multicast_v4(&group, &Ipv4Addr::UNSPECIFIED)?;
+            socket.set_read_timeout(Some(READ_TIMEOUT))?;
+            Ok(Self { socket })
+        }
+    }
+
+    /// The socket's inode (to leave its own drops out of the daemon's kernel-drop count).
+    pub fn inode(&self) -> u64 {
+        crate::socket_drops::inode_of(self.socket.as_raw_fd())
+    }
+
+    /// Start counting input-channel messages into `decoder`'s counters until `stop`. Whatever
+    /// the socket holds already (from before liblcm's own socket existed) is discarded first.
+    pub fn spawn(self, decoder: InputDecoder, stop: Arc<StopSignal>) -> io::Result<JoinHandle<()>> {
+        let mut buf = [0u8; READ_BYTES];
+        self.socket.set_nonblocking(true)?;
+        while self.socket.recv(&mut buf).is_ok() {}
+        self.socket.set_nonblocking(false)?;
+        std::thread::Builder::new()
+            .name("gvf-witness".into())
+            .spawn(move || {
+                while !stop.is_requested() {
+                    // A datagram longer than the buffer is truncated: only its header is read.
+                    let Ok(n) = self.socket.recv(&mut buf) else {
+                        continue;
+                    };
+                    let Some(channel) = channel_of(&buf[..n]) else {
+                        continue;
+                    };
+                    let class = std::str::from_utf8(channel)
+                        .map_or(ChannelClass::Unknown, |ch| decoder.classify(ch));
+                    if matches!(class, ChannelClass::SensorPoints | ChannelClass::EgoState) {
+                        decoder.counters().witnessed.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_of_udpm_urls() {
+        let g = Ipv4Addr::new(239, 255, 76, 67);
+        assert_eq!(udpm_endpoint("udpm://"), Some((g, 7667)));
+        assert_eq!(udpm_endpoint("udpm://?ttl=0"), Some((g, 7667)));
+        assert_eq!(
+            udpm_endpoint("udpm://239.1.2.3:9000?ttl=0&recv_buf_size=1"),
+            Some((Ipv4Addr::new(239, 1, 2, 3), 9000))
+        );
+        assert_eq!(
+            udpm_endpoint("udpm://239.1.2.3"),
+            Some((Ipv4Addr::new(239, 1, 2, 3), 7667))
+        );
+        assert_eq!(udpm_endpoint("udpm://10.0.0.1:7667"), None, "not multicast");
+        assert_eq!(udpm_endpoint("udpm://239.1.2.3:x"), None);
+        assert_eq!(udpm_endpoint("memq://"), None);
+        assert_eq!(udpm_endpoint("file:///tmp/x.lcmlog"), None);
+    }
+
+    #[test]
+    fn a_message_is_its_short_datagram_or_its_fragment_zero() {
+        let mut short = b"LC02".to_vec();
+        short.extend_from_slice(&7u32.to_be_bytes());
+        short.extend_from_slice(b"EGO_STATE\0payload");
+        assert_eq!(channel_of(&short), Some(&b"EGO_STATE"[..]));
+
+        let fragment = |no: u16| {
+            let mut d = b"LC03".to_vec();
+            d.extend_from_slice(&8u32.to_be_bytes()); // sequence number
+            d.extend_from_slice(&100_000u32.to_be_bytes()); // message size
+            d.extend_from_slice(&0u32.to_be_bytes()); // fragment offset
+            d.extend_from_slice(&no.to_be_bytes());
+            d.extend_from_slice(&2u16.to_be_bytes()); // fragments in the message
+            d.extend_from_slice(b"SENSOR_POINTS\0data");
+            d
+        };
+        assert_eq!(channel_of(&fragment(0)), Some(&b"SENSOR_POINTS"[..]));
+        assert_eq!(
+            channel_of(&fragment(1)),
+            None,
+            "later fragments start nothing"
+        );
+
+        assert_eq!(channel_of(b"LC02\0\0\0\x01NO_NUL"), None, "channel cut off");
+        assert_eq!(channel_of(b"LC0"), None);
+        assert_eq!(channel_of(b"XXXXXXXXCHANNEL\0"), None);
+        assert_eq!(channel_of(&[]), None);
+    }
+}
