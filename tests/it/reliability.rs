@@ -423,6 +423,15 @@ fn adversarial_inputs_are_counted_exactly_and_outputs_stay_valid() {
                 stopped.stderr
             );
             assert!(!stopped.stderr.contains("panicked"), "{}", stopped.stderr);
+            // The bus witness saw every input message the decoder got, and no other.
+            let input_msgs = summary["input_msgs"].as_i64().unwrap();
+            assert_eq!(
+                exit_summary_count(&stopped.stdout, "witnessed"),
+                input_msgs,
+                "{}",
+                stopped.stdout
+            );
+            assert_eq!(exit_summary_count(&stopped.stdout, "undelivered"), 0);
 
             let left = summary["cases_left"].as_array().unwrap();
             assert!(
@@ -455,7 +464,6 @@ fn adversarial_inputs_are_counted_exactly_and_outputs_stay_valid() {
                     last.msgs_received
                 ));
             }
-            // The bus witness saw every input message the decoder did, and no other.
             if last.msgs_undelivered != 0 {
                 mismatches.push(format!("msgs_undelivered: {}", last.msgs_undelivered));
             }
@@ -1244,11 +1252,14 @@ fn flood_recorded_run() {
         let received = exit_summary_count(&stopped.stdout, "received");
         let kernel_dropped = exit_summary_count(&stopped.stdout, "datagrams");
         let undelivered = exit_summary_count(&stopped.stdout, "undelivered");
+        let witnessed = exit_summary_count(&stopped.stdout, "witnessed");
+        let witness_drops = exit_summary_count(&stopped.stdout, "drops");
         let lost = summary["input_msgs"].as_i64().unwrap() - received;
         println!(
             "  lost below the daemon: {lost} messages (exit summary: received {received}); \
              undelivered (seen by the bus witness, never decoded) {undelivered}; \
-             kernel-dropped datagrams {kernel_dropped}"
+             kernel-dropped datagrams {kernel_dropped}; witnessed {witnessed}, witness drops \
+             {witness_drops}"
         );
         println!("{}", stopped.stdout);
         assert!(stopped.status.success(), "{}", stopped.stderr);
@@ -1656,8 +1667,13 @@ fn starved_receive(
         };
         publisher.publish("EGO_STATE", &ego.encode()).unwrap();
     }
-    // liblcm's own thread has read them off the socket by now.
-    std::thread::sleep(Duration::from_millis(300));
+    // Wait until the witness has seen them all, then give liblcm's own thread as long again
+    // to read them off its socket, before handling anything.
+    let t0 = Instant::now();
+    while counters.snapshot().witnessed < n as u64 && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(t0.elapsed() + Duration::from_millis(200));
     while lcm.handle_timeout(Duration::from_millis(200)).unwrap() {}
     let newest = handover.drain().last().map(|m| match m {
         InputMsg::Ego { ego, .. } => ego.utime,

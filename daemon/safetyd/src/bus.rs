@@ -2,18 +2,18 @@
 //! ([`spawn_receiver`]) an [`LcmReceiver`], the tick thread's publisher ([`LcmSink`]) an
 //! [`LcmPublisher`] (publishing from the encode buffer without allocating).
 //!
-//! Receiving: one subscription to every channel hands the channel name and the raw bytes to
-//! [`receiver`]'s handler, which classifies the channel and decodes inputs itself (so nothing
-//! is dropped silently by a binding), counts unknown channels, and passes decoded inputs to the
+//! Receiving ([`receiver`]): the input channels' subscription hands the raw bytes to our
+//! decoder (so nothing is dropped silently by a binding), which passes decoded inputs to the
 //! tick through the [`HandOver`] queues, which drop the oldest of a stream when full (counted),
-//! so the receiver never blocks on the tick.
+//! so the receiver never blocks on the tick; a catch-all subscription counts unknown channels.
 //!
 //! liblcm's own receive thread reassembles messages and queues them for this thread. A message
-//! that finds the subscription's queue full is dropped by liblcm, uncounted: the newest, not
-//! the oldest. liblcm's default of 30 messages filled whenever this thread was not scheduled for
-//! ~50 ms of a 10× flood, so the queue is `bus.lcm_queue_messages` (256: 4 s of a 20 Hz
-//! two-sensor vehicle, 0.4 s of a 10× flood), and with a single subscription there is a single
-//! queue that decides.
+//! that finds its subscriptions' queues full is dropped by liblcm: the newest, not the oldest,
+//! and liblcm counts nothing (the bus witness, [`crate::lcm_witness`], counts it as
+//! undelivered). liblcm's default of 30 messages filled whenever this thread was not scheduled
+//! for ~50 ms of a 10× flood, so the input channels have a subscription and a queue of their
+//! own, `bus.lcm_queue_messages` (256: 4 s of a 20 Hz two-sensor vehicle, 0.4 s of a 10× flood),
+//! and the catch-all that counts unknown channels has another ([`receiver`]).
 
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -48,16 +48,26 @@ pub enum BusError {
     Thread(String),
 }
 
-/// The URL the `lcm` crate will use (it reads `LCM_DEFAULT_URL`).
+/// The URL liblcm will use (`LCM_DEFAULT_URL`; empty: liblcm's default, `udpm://`).
 pub fn current_url() -> String {
     std::env::var("LCM_DEFAULT_URL").unwrap_or_default()
 }
 
-/// The receive thread's LCM instance (on `LCM_DEFAULT_URL`): one subscription to every
-/// channel, liblcm holding at most `lcm_queue_messages` undelivered messages for it. Each message
-/// is classified by its channel: inputs are decoded into `handover` (which drops the oldest of
-/// a stream when full, counted), the daemon's own outputs are ignored, anything else is counted
-/// as an unknown channel.
+/// Queue of the catch-all subscription, messages (liblcm's default). It only counts unknown
+/// channels; the input subscription has its own queue.
+pub const OTHER_QUEUE_MESSAGES: usize = 30;
+
+/// The receive thread's LCM instance (on `LCM_DEFAULT_URL`) with two subscriptions:
+/// - the input channels, exactly (`(POINTS|EGO)`; configured names contain no regex
+///   characters), liblcm holding at most `lcm_queue_messages` of them: decoded into `handover`,
+///   which drops the oldest of a stream when full (counted);
+/// - every channel, with [`OTHER_QUEUE_MESSAGES`]: counts the channels that are neither inputs
+///   nor the daemon's own outputs as unknown (an input reaching only this one, because the
+///   input queue was full, is ignored here and shows as undelivered).
+///
+/// So the daemon's own outputs, which it hears over multicast loopback, and other traffic on
+/// the bus never take the inputs' places. While the receive thread is not scheduled the
+/// catch-all's 30 places fill first, and unknown-channel messages beyond them are not counted.
 pub fn receiver(
     decoder: &InputDecoder,
     handover: &HandOver,
@@ -65,30 +75,39 @@ pub fn receiver(
     keep_raw: bool,
     lcm_queue_messages: usize,
 ) -> Result<LcmReceiver, BusError> {
+    let create = |reason: String| BusError::Create {
+        url: current_url(),
+        reason,
+    };
+    let mut lcm = LcmReceiver::new(None).map_err(create)?;
     let (d, q, c) = (decoder.clone(), handover.clone(), clock.clone());
-    let handler = move |channel: Option<&str>, data: &[u8]| {
+    let inputs = move |channel: Option<&str>, data: &[u8]| {
         let class = channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch));
-        match class {
-            ChannelClass::SensorPoints | ChannelClass::EgoState => {
-                if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
-                    if keep_raw {
-                        msg.set_raw(data.to_vec());
-                    }
-                    for _ in 0..q.push(msg) {
-                        d.counters().count_dropped();
-                    }
-                }
+        if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
+            if keep_raw {
+                msg.set_raw(data.to_vec());
             }
-            ChannelClass::OwnOutput => {}
-            ChannelClass::Unknown => d.counters().count_unknown_channel(),
+            for _ in 0..q.push(msg) {
+                d.counters().count_dropped();
+            }
         }
     };
-    LcmReceiver::new(None, lcm_queue_messages, Box::new(handler)).map_err(|reason| {
-        BusError::Create {
-            url: current_url(),
-            reason,
+    let [points, ego] = decoder.input_channels();
+    lcm.subscribe(
+        &format!("({points}|{ego})"),
+        lcm_queue_messages,
+        Box::new(inputs),
+    )
+    .map_err(create)?;
+    let d = decoder.clone();
+    let others = move |channel: Option<&str>, _: &[u8]| {
+        if channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch)) == ChannelClass::Unknown {
+            d.counters().count_unknown_channel();
         }
-    })
+    };
+    lcm.subscribe(".*", OTHER_QUEUE_MESSAGES, Box::new(others))
+        .map_err(create)?;
+    Ok(lcm)
 }
 
 /// Start the receive thread: it creates its own [`receiver`] (liblcm's queue holding
@@ -118,21 +137,32 @@ pub fn spawn_receiver(
                 }
             };
             let _ = ready_tx.send(Ok(()));
+            let read_drops = || {
+                decoder.counters().kernel_dropped.store(
+                    crate::socket_drops::udp_drops_of_this_process(witness_inode),
+                    Ordering::Relaxed,
+                );
+            };
             let mut next_drops_us = clock.now_us();
             while !stop.is_requested() {
                 let now_us = clock.now_us();
                 if now_us >= next_drops_us {
                     next_drops_us = now_us + 1_000_000;
-                    decoder.counters().kernel_dropped.store(
-                        crate::socket_drops::udp_drops_of_this_process(witness_inode),
-                        Ordering::Relaxed,
-                    );
+                    read_drops();
                 }
                 if lcm.handle_timeout(RECEIVE_TIMEOUT).is_err() {
                     // A provider error (or the end of a file:// log): do not spin.
                     std::thread::sleep(Duration::from_millis(20));
                 }
             }
+            // What liblcm still holds was received: hand it on (bounded, the bus may not be
+            // quiet), then take the final kernel count.
+            for _ in 0..lcm_queue_messages + OTHER_QUEUE_MESSAGES {
+                if !matches!(lcm.handle_timeout(Duration::ZERO), Ok(true)) {
+                    break;
+                }
+            }
+            read_drops();
         })
         .map_err(|e| BusError::Thread(e.to_string()))?;
     match ready_rx.recv() {

@@ -77,10 +77,10 @@ pub struct BusConfig {
     pub default_url: String,
     /// Allow a udpm:// URL whose ttl is not 0 (multicast leaving the host).
     pub allow_nonzero_ttl: bool,
-    /// Messages liblcm may hold for each of the receive thread's subscriptions while that thread
-    /// is not scheduled (liblcm's default is 30; when a subscription's queue is full liblcm
-    /// drops the newest message, uncounted). Memory held is at most about this many messages of
-    /// each subscribed stream.
+    /// Input messages (all input channels together) liblcm may hold for the receive thread while
+    /// that thread is not scheduled (liblcm's default is 30; when the queue is full liblcm drops
+    /// the newest message, counted only by the bus witness as undelivered). Memory held is at
+    /// most this many raw input messages.
     pub lcm_queue_messages: usize,
     /// Input: `point_cloud_t`.
     pub sensor_points_channel: String,

@@ -36,6 +36,8 @@ pub struct InputCounters {
     pub kernel_dropped: AtomicU64,
     /// Messages on input channels seen by the bus witness ([`crate::lcm_witness`]; 0 without).
     pub witnessed: AtomicU64,
+    /// Datagrams the kernel dropped on the witness's own socket (stored when it stops).
+    pub witness_dropped: AtomicU64,
 }
 
 /// A snapshot of [`InputCounters`].
@@ -59,13 +61,22 @@ pub struct InputCounts {
     pub kernel_dropped: u64,
     /// See [`InputCounters::witnessed`].
     pub witnessed: u64,
+    /// See [`InputCounters::witness_dropped`].
+    pub witness_dropped: u64,
 }
 
 impl InputCounts {
     /// Input messages the witness saw that the decoder did not: lost inside liblcm (its queue
-    /// full, or a later fragment dropped) or still queued there. 0 without a witness.
+    /// full, or a later fragment dropped) or still queued there. 0 without a witness; a lower
+    /// bound when the witness missed messages (`decoded_unwitnessed`, `witness_dropped`).
     pub fn undelivered(&self) -> u64 {
         self.witnessed.saturating_sub(self.received)
+    }
+
+    /// Input messages decoded that a running witness did not see (start-up, shutdown, or its
+    /// own socket's drops); without a witness, all of them.
+    pub fn decoded_unwitnessed(&self) -> u64 {
+        self.received.saturating_sub(self.witnessed)
     }
 
     /// All malformed messages.
@@ -102,6 +113,7 @@ impl InputCounters {
             dropped: l(&self.dropped),
             kernel_dropped: l(&self.kernel_dropped),
             witnessed: l(&self.witnessed),
+            witness_dropped: l(&self.witness_dropped),
         }
     }
 }
@@ -326,8 +338,8 @@ impl InputDecoder {
         }
     }
 
-    /// Classify, count and decode one raw message (replay and tests; the live receive thread
-    /// classifies through its subscriptions instead).
+    /// Classify, count and decode one raw message (replay and tests; the live receive thread's
+    /// subscriptions split inputs from the rest first, [`crate::bus::receiver`]).
     pub fn decode(&self, channel: &str, data: &[u8], recv_us: i64) -> Option<InputMsg> {
         match self.classify(channel) {
             ChannelClass::Unknown => {
@@ -426,6 +438,7 @@ mod tests {
                 dropped: 0,
                 kernel_dropped: 0,
                 witnessed: 0,
+                witness_dropped: 0,
             }
         );
         assert_eq!(c.malformed(), 3);

@@ -1,12 +1,8 @@
 //! The part of liblcm's public C API (`lcm/lcm.h`) the daemon calls directly: instances,
-//! publishing, and one raw subscription with its queue size. liblcm itself is linked by the
-//! `lcm` crate's build script. Used by [`crate::lcm_publish`] and [`crate::lcm_receive`].
+//! publishing, and raw subscriptions with their queue sizes. Used by [`crate::lcm_publish`] and
+//! [`crate::lcm_receive`].
 
 use std::ffi::{c_char, c_int, c_uint, c_void};
-
-// The `lcm` crate's build script links liblcm; naming the crate keeps it (and so that link) in
-// every binary that uses these declarations.
-extern crate lcm as _;
 
 /// liblcm's opaque instance (`lcm_t`).
 #[repr(C)]
@@ -37,6 +33,7 @@ pub struct LcmRecvBuf {
 pub type LcmMsgHandler =
     unsafe extern "C" fn(rbuf: *const LcmRecvBuf, channel: *const c_char, user: *mut c_void);
 
+#[link(name = "lcm")]
 extern "C" {
     pub fn lcm_create(provider: *const c_char) -> *mut LcmT;
     pub fn lcm_destroy(lcm: *mut LcmT);

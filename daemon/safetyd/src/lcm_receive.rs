@@ -1,11 +1,12 @@
-//! The receive thread's LCM instance on liblcm's C API: one subscription to every channel
-//! (`.*`) whose handler gets the channel name and the message's raw bytes, with liblcm's queue
-//! for it sized by the caller. One subscription means one liblcm queue: a message is kept
-//! while that queue has room and dropped by liblcm (uncounted, the newest) only when it is full,
-//! and the handler, not liblcm's regex matching, decides what a channel is ([`crate::bus`]).
+//! The receive thread's LCM instance on liblcm's C API: subscriptions by channel pattern, each
+//! with its own handler (getting the channel name and the message's raw bytes) and its own
+//! liblcm queue size. liblcm keeps a message while any subscription matching its channel has
+//! room in its queue and drops it otherwise (the newest, uncounted by liblcm; the bus witness,
+//! [`crate::lcm_witness`], counts it); each matching subscription with room gets it once.
+//! [`crate::bus::receiver`] uses one subscription for the input channels and one for
+//! everything, so the inputs' queue is theirs alone.
 
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
-use std::panic::AssertUnwindSafe;
 use std::ptr::NonNull;
 use std::time::Duration;
 
@@ -14,44 +15,50 @@ use crate::lcm_ffi::{
     lcm_subscription_set_queue_capacity, lcm_unsubscribe, LcmRecvBuf, LcmSubscriptionT, LcmT,
 };
 
-/// What the receiver calls per message: the channel (`None` if it is not UTF-8; liblcm's
-/// subscription pattern does not match such names, so this is defensive) and the bytes.
+/// What a subscription calls per message: the channel (`None` if it is not UTF-8; liblcm's
+/// patterns do not match such names, so this is defensive) and the bytes.
 pub type Handler = Box<dyn FnMut(Option<&str>, &[u8])>;
 
-/// A receiving LCM instance with its one subscription. Not `Send`: the thread that creates it
+/// liblcm's largest message (`LCM_MAX_MESSAGE_SIZE`, 256 MiB). A receive buffer claiming more
+/// is not trusted: the handler gets an empty payload (a decoder counts it truncated).
+const MAX_MESSAGE_BYTES: u32 = 1 << 28;
+
+/// A receiving LCM instance with its subscriptions. Not `Send`: the thread that creates it
 /// handles its messages.
 pub struct LcmReceiver {
     lcm: NonNull<LcmT>,
-    sub: NonNull<LcmSubscriptionT>,
-    /// Owned here; liblcm holds a pointer to it as the subscription's user data.
-    handler: *mut Handler,
+    /// Each subscription and its handler, owned here; liblcm holds the handler pointer as the
+    /// subscription's user data.
+    subs: Vec<(NonNull<LcmSubscriptionT>, *mut Handler)>,
 }
 
-/// liblcm → `Handler`. A panic in the handler is caught here: it must not unwind into C.
+/// liblcm → `Handler`. A panic in a handler cannot unwind through this `extern "C"` function:
+/// Rust aborts the process there (a handler bug is not hidden; systemd restarts the daemon).
 unsafe extern "C" fn trampoline(
     rbuf: *const LcmRecvBuf,
     channel: *const c_char,
     user: *mut c_void,
 ) {
-    // SAFETY: `user` is the `*mut Handler` registered in `LcmReceiver::new`, alive until the
-    // subscription is removed in `drop`; liblcm calls handlers from `lcm_handle*` on the thread
-    // that owns the receiver, so no other reference to it exists during the call. `rbuf` and
-    // `channel` are valid for the call (liblcm's contract).
+    // SAFETY: `user` is a `*mut Handler` registered in `LcmReceiver::subscribe`, alive until
+    // its subscription is removed in `drop`; liblcm calls handlers from `lcm_handle*` on the
+    // thread that owns the receiver, so no other reference to it exists during the call. `rbuf`
+    // and `channel` are valid for the call (liblcm's contract).
     let handler = unsafe { &mut *user.cast::<Handler>() };
     let rbuf = unsafe { &*rbuf };
-    let data: &[u8] = if rbuf.data.is_null() || rbuf.data_size == 0 {
-        &[]
-    } else {
-        unsafe { std::slice::from_raw_parts(rbuf.data.cast::<u8>(), rbuf.data_size as usize) }
-    };
+    let data: &[u8] =
+        if rbuf.data.is_null() || rbuf.data_size == 0 || rbuf.data_size > MAX_MESSAGE_BYTES {
+            &[]
+        } else {
+            unsafe { std::slice::from_raw_parts(rbuf.data.cast::<u8>(), rbuf.data_size as usize) }
+        };
     let channel = unsafe { CStr::from_ptr(channel) }.to_str().ok();
-    let _ = std::panic::catch_unwind(AssertUnwindSafe(|| handler(channel, data)));
+    handler(channel, data);
 }
 
 impl LcmReceiver {
-    /// An instance on `url` (`None`: liblcm's default, `LCM_DEFAULT_URL`) subscribed to every
-    /// channel, liblcm holding at most `queue_messages` undelivered messages for it.
-    pub fn new(url: Option<&str>, queue_messages: usize, handler: Handler) -> Result<Self, String> {
+    /// An instance on `url` (`None`: liblcm's default, `LCM_DEFAULT_URL`), with no
+    /// subscription yet.
+    pub fn new(url: Option<&str>) -> Result<Self, String> {
         let url_c = url
             .map(CString::new)
             .transpose()
@@ -60,23 +67,44 @@ impl LcmReceiver {
         // the call (liblcm copies what it keeps).
         let lcm = unsafe { lcm_create(url_c.as_ref().map_or(std::ptr::null(), |c| c.as_ptr())) };
         let lcm = NonNull::new(lcm).ok_or_else(|| "lcm_create failed".to_string())?;
+        Ok(Self {
+            lcm,
+            subs: Vec::new(),
+        })
+    }
+
+    /// Subscribe `handler` to the channels matching `pattern` (a regular expression liblcm
+    /// anchors at both ends), liblcm holding at most `queue_messages` undelivered messages for
+    /// it.
+    pub fn subscribe(
+        &mut self,
+        pattern: &str,
+        queue_messages: usize,
+        handler: Handler,
+    ) -> Result<(), String> {
+        let pattern_c =
+            CString::new(pattern).map_err(|_| format!("pattern {pattern:?} contains NUL"))?;
         let handler = Box::into_raw(Box::new(handler));
-        // SAFETY: `lcm` is live; the pattern is a valid C string; `handler` stays valid until
-        // `drop` unsubscribes.
-        let sub =
-            unsafe { lcm_subscribe(lcm.as_ptr(), c".*".as_ptr(), trampoline, handler.cast()) };
-        let Some(sub) = NonNull::new(sub) else {
-            // SAFETY: created above, destroyed once; the handler was never registered.
-            unsafe {
-                lcm_destroy(lcm.as_ptr());
-                drop(Box::from_raw(handler));
-            }
-            return Err("lcm_subscribe failed".into());
+        // SAFETY: `lcm` is live; the pattern is a valid C string for the call; `handler` stays
+        // valid until `drop` unsubscribes.
+        let sub = unsafe {
+            lcm_subscribe(
+                self.lcm.as_ptr(),
+                pattern_c.as_ptr(),
+                trampoline,
+                handler.cast(),
+            )
         };
+        let Some(sub) = NonNull::new(sub) else {
+            // SAFETY: never registered with liblcm, so this is the only owner.
+            drop(unsafe { Box::from_raw(handler) });
+            return Err(format!("lcm_subscribe({pattern:?}) failed"));
+        };
+        self.subs.push((sub, handler));
         let capacity = c_int::try_from(queue_messages.max(1)).unwrap_or(c_int::MAX);
         // SAFETY: `sub` is a live subscription of `lcm`.
         unsafe { lcm_subscription_set_queue_capacity(sub.as_ptr(), capacity) };
-        Ok(Self { lcm, sub, handler })
+        Ok(())
     }
 
     /// Wait up to `timeout` for one message and dispatch it: `Ok(true)` if one was handled,
@@ -108,12 +136,17 @@ impl LcmReceiver {
 
 impl Drop for LcmReceiver {
     fn drop(&mut self) {
-        // SAFETY: the subscription and instance were created in `new` and are released once,
-        // subscription first; after that liblcm no longer refers to `handler`.
+        // SAFETY: the subscriptions and the instance were created by this receiver and are
+        // released once, subscriptions first; after `lcm_destroy` liblcm no longer refers to
+        // any handler, so they are freed last.
         unsafe {
-            lcm_unsubscribe(self.lcm.as_ptr(), self.sub.as_ptr());
+            for (sub, _) in &self.subs {
+                lcm_unsubscribe(self.lcm.as_ptr(), sub.as_ptr());
+            }
             lcm_destroy(self.lcm.as_ptr());
-            drop(Box::from_raw(self.handler));
+            for (_, handler) in self.subs.drain(..) {
+                drop(Box::from_raw(handler));
+            }
         }
     }
 }
@@ -124,44 +157,49 @@ mod tests {
     use std::cell::RefCell;
     use std::rc::Rc;
 
-    #[test]
-    fn every_channel_reaches_the_handler_with_its_bytes() {
-        // memq:// stays in the process; no network involved.
-        let seen = Rc::new(RefCell::new(Vec::new()));
+    type Seen = Rc<RefCell<Vec<(&'static str, Option<String>, Vec<u8>)>>>;
+
+    fn recorder(seen: &Seen, name: &'static str) -> Handler {
         let s = seen.clone();
-        let mut r = LcmReceiver::new(
-            Some("memq://"),
-            8,
-            Box::new(move |ch, data| s.borrow_mut().push((ch.map(str::to_owned), data.to_vec()))),
-        )
-        .unwrap();
+        Box::new(move |ch, data| {
+            s.borrow_mut()
+                .push((name, ch.map(str::to_owned), data.to_vec()))
+        })
+    }
+
+    #[test]
+    fn each_subscription_gets_the_channels_it_matches() {
+        // memq:// stays in the process; no network involved.
+        let seen: Seen = Rc::default();
+        let mut r = LcmReceiver::new(Some("memq://")).unwrap();
+        r.subscribe("(SENSOR_POINTS|EGO_STATE)", 8, recorder(&seen, "inputs"))
+            .unwrap();
+        r.subscribe(".*", 8, recorder(&seen, "all")).unwrap();
         r.publish(c"EGO_STATE", &[1, 2, 3]);
-        r.publish(c"SOMETHING_ELSE", &[]);
+        r.publish(c"SENSOR_POINTS_X", &[]);
         let mut handled = 0;
         while r.handle_timeout(Duration::from_millis(10)).unwrap() {
             handled += 1;
         }
         assert_eq!(handled, 2);
+        let some = |s: &str| Some(s.to_string());
         assert_eq!(
             *seen.borrow(),
             vec![
-                (Some("EGO_STATE".to_string()), vec![1, 2, 3]),
-                (Some("SOMETHING_ELSE".to_string()), vec![]),
+                ("inputs", some("EGO_STATE"), vec![1, 2, 3]),
+                ("all", some("EGO_STATE"), vec![1, 2, 3]),
+                // Anchored: a longer name is not an input channel.
+                ("all", some("SENSOR_POINTS_X"), vec![]),
             ]
         );
     }
 
     #[test]
-    fn a_panicking_handler_does_not_unwind_into_liblcm() {
-        let mut r =
-            LcmReceiver::new(Some("memq://"), 8, Box::new(|_, _| panic!("handler bug"))).unwrap();
-        r.publish(c"X", &[1]);
-        assert!(r.handle_timeout(Duration::from_millis(10)).unwrap());
-    }
-
-    #[test]
-    fn a_bad_url_is_an_error() {
-        assert!(LcmReceiver::new(Some("nosuch://"), 8, Box::new(|_, _| {})).is_err());
-        assert!(LcmReceiver::new(Some("memq://\0"), 8, Box::new(|_, _| {})).is_err());
+    fn bad_urls_and_patterns_are_errors() {
+        assert!(LcmReceiver::new(Some("nosuch://")).is_err());
+        assert!(LcmReceiver::new(Some("memq://\0")).is_err());
+        let mut r = LcmReceiver::new(Some("memq://")).unwrap();
+        assert!(r.subscribe("A\0B", 8, Box::new(|_, _| {})).is_err());
+        assert!(r.subscribe("(unclosed", 8, Box::new(|_, _| {})).is_err());
     }
 }

@@ -1,16 +1,20 @@
 //! The bus witness: a second UDP socket on the daemon's LCM multicast group that reads only
 //! the LCM header of each datagram and counts the messages on the daemon's input channels.
-//! liblcm drops a message, uncounted, when its queue for the receive thread is full
+//! liblcm drops a message, counting nothing, when its queue for the receive thread is full
 //! ([`crate::bus`]); witnessed − decoded is what never reached the decoder, reported as
-//! `monitor_stats_t.msgs_undelivered` (exact once the bus is quiet; while messages flow it
-//! also includes those still queued inside liblcm).
+//! `monitor_stats_t.msgs_undelivered`. While messages flow it also includes those still queued
+//! inside liblcm. Once the bus is quiet it is exact, with two caveats:
+//! - it is a lower bound if the witness's own socket dropped datagrams (reported at exit as
+//!   `witness drops`);
+//! - it does not count messages that arrive in the moment between liblcm's socket opening
+//!   and the witness starting to count, or that arrive during shutdown.
 //!
 //! LCM's UDP wire format: a short message is one datagram `"LC02"`, sequence number, channel
 //! (NUL-terminated), payload; a long one is fragmented into `"LC03"` datagrams (sequence number,
 //! message size, fragment offset, fragment number, fragment count, all big-endian), and only
 //! fragment 0 carries the channel. So one message is one `LC02` datagram or one `LC03`
-//! fragment 0; a message whose fragment 0 the kernel dropped is counted by neither side (the
-//! kernel's drop count covers it). Only `udpm://` URLs have a witness.
+//! fragment 0; a message whose fragment 0 the kernel dropped on both sockets is counted by
+//! neither (the kernel's drop count covers it). Only `udpm://` URLs have a witness.
 
 use std::io;
 use std::net::{Ipv4Addr, UdpSocket};
@@ -42,8 +46,9 @@ const RECEIVE_BUFFER_BYTES: libc::c_int = 4 << 20;
 /// How long one read waits: bounds how long the witness takes to notice a stop request.
 const READ_TIMEOUT: Duration = Duration::from_millis(20);
 
-/// The multicast group and port of a `udpm://` URL; `None` for other providers or a URL
-/// liblcm would not accept either.
+/// The multicast group and port of a `udpm://` URL; `None` for other providers, and for the
+/// forms this parser does not read the way liblcm does (a group not in dotted-quad form).
+/// The port is read like liblcm's `strtol(…, 0)`: `0x` hexadecimal, a leading `0` octal.
 pub fn udpm_endpoint(url: &str) -> Option<(Ipv4Addr, u16)> {
     let target = url.strip_prefix("udpm://")?;
     let target = target.split('?').next().unwrap_or("");
@@ -51,11 +56,23 @@ pub fn udpm_endpoint(url: &str) -> Option<(Ipv4Addr, u16)> {
         return Some((DEFAULT_GROUP, DEFAULT_PORT));
     }
     let (group, port) = match target.split_once(':') {
-        Some((g, p)) => (g, p.parse().ok()?),
+        Some((g, p)) => (g, parse_port(p)?),
         None => (target, DEFAULT_PORT),
     };
     let group: Ipv4Addr = group.parse().ok()?;
     group.is_multicast().then_some((group, port))
+}
+
+/// A port as C's `strtol(s, NULL, 0)` reads it (whole string, in range).
+fn parse_port(s: &str) -> Option<u16> {
+    let (digits, radix) = if let Some(hex) = s.strip_prefix("0x").or(s.strip_prefix("0X")) {
+        (hex, 16)
+    } else if s.len() > 1 && s.starts_with('0') {
+        (&s[1..], 8)
+    } else {
+        (s, 10)
+    };
+    u16::from_str_radix(digits, radix).ok()
 }
 
 /// The channel of the message a datagram starts, if it starts one (`LC02`, or `LC03` fragment
@@ -88,7 +105,9 @@ pub struct Witness {
 }
 
 impl Witness {
-    /// A socket on `group:port` sharing the port with liblcm's (both set `SO_REUSEADDR`).
+    /// A socket bound to `group:port`, sharing the port with liblcm's (both set
+    /// `SO_REUSEADDR`), that receives only that group's datagrams (`IP_MULTICAST_ALL` off: not
+    /// other groups joined on the same port, nor unicast to it).
     pub fn open(group: Ipv4Addr, port: u16) -> io::Result<Self> {
         let check = |rc: libc::c_int| {
             if rc < 0 {
@@ -118,11 +137,12 @@ impl Witness {
             };
             set(libc::SOL_SOCKET, libc::SO_REUSEADDR, 1)?;
             set(libc::SOL_SOCKET, libc::SO_RCVBUF, RECEIVE_BUFFER_BYTES)?;
+            set(libc::IPPROTO_IP, libc::IP_MULTICAST_ALL, 0)?;
             let addr = libc::sockaddr_in {
                 sin_family: libc::AF_INET as libc::sa_family_t,
                 sin_port: port.to_be(),
                 sin_addr: libc::in_addr {
-                    s_addr: u32::from(Ipv4Addr::UNSPECIFIED).to_be(),
+                    s_addr: u32::from(group).to_be(),
                 },
                 sin_zero: [0; 8],
             };
@@ -144,6 +164,7 @@ impl Witness {
 
     /// Start counting input-channel messages into `decoder`'s counters until `stop`. Whatever
     /// the socket holds already (from before liblcm's own socket existed) is discarded first.
+    /// At the end the socket's own kernel drops are stored as `witness_dropped`.
     pub fn spawn(self, decoder: InputDecoder, stop: Arc<StopSignal>) -> io::Result<JoinHandle<()>> {
         let mut buf = [0u8; READ_BYTES];
         self.socket.set_nonblocking(true)?;
@@ -166,6 +187,11 @@ impl Witness {
                         decoder.counters().witnessed.fetch_add(1, Ordering::Relaxed);
                     }
                 }
+                let drops = crate::socket_drops::udp_drops_of_inode(self.inode());
+                decoder
+                    .counters()
+                    .witness_dropped
+                    .store(drops, Ordering::Relaxed);
             })
     }
 }
@@ -189,6 +215,21 @@ mod tests {
         );
         assert_eq!(udpm_endpoint("udpm://10.0.0.1:7667"), None, "not multicast");
         assert_eq!(udpm_endpoint("udpm://239.1.2.3:x"), None);
+        // The port as liblcm's strtol(…, 0) reads it.
+        assert_eq!(
+            udpm_endpoint("udpm://239.1.2.3:0x1df3"),
+            Some((Ipv4Addr::new(239, 1, 2, 3), 7667))
+        );
+        assert_eq!(
+            udpm_endpoint("udpm://239.1.2.3:07667"),
+            Some((Ipv4Addr::new(239, 1, 2, 3), 4023))
+        );
+        assert_eq!(udpm_endpoint("udpm://239.1.2.3:70000"), None);
+        assert_eq!(
+            udpm_endpoint("udpm://4009754691:7667"),
+            None,
+            "inet_aton form not read"
+        );
         assert_eq!(udpm_endpoint("memq://"), None);
         assert_eq!(udpm_endpoint("file:///tmp/x.lcmlog"), None);
     }

@@ -250,8 +250,18 @@ pub fn run_live(
     .run(start_us, None, sink.as_dyn(), &mut telemetry);
     stop.request();
     join_bounded(receiver, RECEIVER_JOIN_TIMEOUT);
+    let witness_ran = witness.is_some();
     if let Some(w) = witness {
         join_bounded(w, RECEIVER_JOIN_TIMEOUT);
+    }
+    let input = counters.snapshot();
+    if witness_ran && (input.decoded_unwitnessed() > 0 || input.witness_dropped > 0) {
+        tracing::warn!(
+            decoded_unwitnessed = input.decoded_unwitnessed(),
+            witness_drops = input.witness_dropped,
+            "the bus witness missed input messages (start-up, shutdown, or its own socket's \
+             drops): undelivered is a lower bound"
+        );
     }
     let record = match sink {
         LiveSink::Recording(r) => {
@@ -268,7 +278,7 @@ pub fn run_live(
     };
     Ok(RunReport {
         telemetry,
-        input: counters.snapshot(),
+        input,
         ticks: pipeline.counts(),
         deadline_misses: totals.deadline_misses,
         record,
@@ -279,7 +289,18 @@ pub fn run_live(
 /// for other providers or when its socket cannot be opened (then `msgs_undelivered` stays 0).
 fn open_witness() -> Option<Witness> {
     let url = crate::bus::current_url();
-    let (group, port) = udpm_endpoint(if url.is_empty() { "udpm://" } else { &url })?;
+    let url = if url.is_empty() {
+        "udpm://".into()
+    } else {
+        url
+    };
+    if !url.starts_with("udpm://") {
+        return None;
+    }
+    let Some((group, port)) = udpm_endpoint(&url) else {
+        tracing::warn!(%url, "no bus witness for this udpm URL form: msgs_undelivered stays 0");
+        return None;
+    };
     Witness::open(group, port)
         .map_err(|e| tracing::warn!(error = %e, %url, "bus witness socket not opened: msgs_undelivered stays 0"))
         .ok()

@@ -86,7 +86,7 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
     }
     if let Some(r) = report {
         say(&format!(
-            "ticks {}  deadline misses {}  received {}  malformed {}  unknown channel {}  unknown sensor {}  stale {}  future {}  dropped {}  kernel-dropped datagrams {}  undelivered {}  fail-safe entries {}",
+            "ticks {}  deadline misses {}  received {}  malformed {}  unknown channel {}  unknown sensor {}  stale {}  future {}  dropped {}  kernel-dropped datagrams {}  undelivered {}  witnessed {}  witness drops {}  fail-safe entries {}",
             r.ticks.ticks,
             r.deadline_misses,
             r.input.received,
@@ -98,6 +98,8 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
             r.input.dropped + r.ticks.latch_dropped,
             r.input.kernel_dropped,
             r.input.undelivered(),
+            r.input.witnessed,
+            r.input.witness_dropped,
             r.ticks.fail_safe_entries
         ));
         if let Some(rec) = r.record {

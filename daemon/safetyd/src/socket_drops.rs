@@ -24,6 +24,16 @@ pub fn udp_drops_of_this_process(except: Option<u64>) -> u64 {
         .sum()
 }
 
+/// Kernel drops on the UDP socket with `inode` (0 if it is not found).
+pub fn udp_drops_of_inode(inode: u64) -> u64 {
+    let one: HashSet<u64> = [inode].into_iter().collect();
+    ["/proc/self/net/udp", "/proc/self/net/udp6"]
+        .iter()
+        .filter_map(|p| std::fs::read_to_string(p).ok())
+        .map(|text| drops_of(&text, &one))
+        .sum()
+}
+
 /// The inode of the socket (or any file) open as `fd`; 0 if `fstat` fails.
 pub fn inode_of(fd: std::os::fd::RawFd) -> u64 {
     // SAFETY: fstat into a zeroed local; an invalid descriptor only makes it fail.
@@ -116,7 +126,9 @@ mod tests {
         let all = udp_drops_of_this_process(None);
         assert!(all > 0);
         // Other tests' sockets may drop too, but never this one's share once it is left out.
-        let without = udp_drops_of_this_process(Some(inode_of(rx.as_raw_fd())));
+        let inode = inode_of(rx.as_raw_fd());
+        let without = udp_drops_of_this_process(Some(inode));
         assert!(without < all, "{without} of {all}");
+        assert!(udp_drops_of_inode(inode) > 0);
     }
 }
