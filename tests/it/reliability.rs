@@ -1642,6 +1642,16 @@ fn starved_receive(
     lcm_queue_messages: usize,
     n: i64,
 ) -> (gvf_safetyd::input::InputCounts, Option<i64>) {
+    starved_receive_with(lcm_queue_messages, n, 0)
+}
+
+/// [`starved_receive`], with `unknown` messages on a channel the daemon does not consume
+/// published after the ego states.
+fn starved_receive_with(
+    lcm_queue_messages: usize,
+    n: i64,
+    unknown: usize,
+) -> (gvf_safetyd::input::InputCounts, Option<i64>) {
     use gvf_safetyd::clock::{Clock, MockClock};
     use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
     use std::sync::Arc;
@@ -1667,6 +1677,9 @@ fn starved_receive(
         };
         publisher.publish("EGO_STATE", &ego.encode()).unwrap();
     }
+    for _ in 0..unknown {
+        publisher.publish("SOMEONE_ELSES", &[0; 16]).unwrap();
+    }
     // Wait until the witness has seen them all, then give liblcm's own thread as long again
     // to read them off its socket, before handling anything.
     let t0 = Instant::now();
@@ -1682,6 +1695,33 @@ fn starved_receive(
     stop.request();
     witness.join().unwrap();
     (counters.snapshot(), newest)
+}
+
+/// The input channels and the rest have disjoint liblcm subscriptions, each with its own limit:
+/// 100 ego states then 100 messages on another channel, published while nothing is handled,
+/// give all 100 inputs and one queue's worth (liblcm keeps limit + 1) of unknown-channel
+/// messages. With a catch-all that also matched the inputs, the inputs would have used up its
+/// limit and no unknown message would have been kept; such an overlap also let the raw-input
+/// backlog grow without bound under overload (liblcm's limits are per-subscription counters).
+#[test]
+fn inputs_and_other_channels_have_separate_liblcm_queues() {
+    in_netns_with_url(
+        module_path!(),
+        "inputs_and_other_channels_have_separate_liblcm_queues",
+        Some(BIG_URL),
+        || {
+            let (c, newest) = starved_receive_with(256, 100, 100);
+            eprintln!("{c:?}");
+            assert_eq!(c.received, 100);
+            assert_eq!(newest, Some(100));
+            let limit = gvf_safetyd::bus::OTHER_QUEUE_MESSAGES as u64;
+            assert!(
+                (limit..=limit + 1).contains(&c.unknown_channel),
+                "unknown channel counted {}, expected the other queue's {limit} (+1)",
+                c.unknown_channel
+            );
+        },
+    );
 }
 
 /// S10: liblcm drops the newest message, uncounted, when the subscription's queue is full, which

@@ -5,7 +5,7 @@
 //! Receiving ([`receiver`]): the input channels' subscription hands the raw bytes to our
 //! decoder (so nothing is dropped silently by a binding), which passes decoded inputs to the
 //! tick through the [`HandOver`] queues, which drop the oldest of a stream when full (counted),
-//! so the receiver never blocks on the tick; a catch-all subscription counts unknown channels.
+//! so the receiver never blocks on the tick; a second subscription counts unknown channels.
 //!
 //! liblcm's own receive thread reassembles messages and queues them for this thread. A message
 //! that finds its subscriptions' queues full is dropped by liblcm: the newest, not the oldest,
@@ -13,7 +13,8 @@
 //! undelivered). liblcm's default of 30 messages filled whenever this thread was not scheduled
 //! for ~50 ms of a 10× flood, so the input channels have a subscription and a queue of their
 //! own, `bus.lcm_queue_messages` (256: 4 s of a 20 Hz two-sensor vehicle, 0.4 s of a 10× flood),
-//! and the catch-all that counts unknown channels has another ([`receiver`]).
+//! and all other channels, counted as unknown unless they are the daemon's own outputs, have
+//! another ([`receiver`]).
 
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -31,6 +32,9 @@ use crate::stop::StopSignal;
 /// How long one `lcm_handle_timeout` waits for a message: bounds how long the receive thread
 /// takes to notice a stop request when the bus is quiet.
 pub const RECEIVE_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// How long the receive thread keeps handing on what liblcm still holds after a stop request.
+pub const DRAIN_AT_STOP: Duration = Duration::from_millis(20);
 
 /// Why the bus could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -53,21 +57,29 @@ pub fn current_url() -> String {
     std::env::var("LCM_DEFAULT_URL").unwrap_or_default()
 }
 
-/// Queue of the catch-all subscription, messages (liblcm's default). It only counts unknown
-/// channels; the input subscription has its own queue.
+/// Queue of the other channels' subscription, messages (liblcm's default). It only counts
+/// unknown channels.
 pub const OTHER_QUEUE_MESSAGES: usize = 30;
 
-/// The receive thread's LCM instance (on `LCM_DEFAULT_URL`) with two subscriptions:
-/// - the input channels, exactly (`(POINTS|EGO)`; configured names contain no regex
-///   characters), liblcm holding at most `lcm_queue_messages` of them: decoded into `handover`,
-///   which drops the oldest of a stream when full (counted);
-/// - every channel, with [`OTHER_QUEUE_MESSAGES`]: counts the channels that are neither inputs
-///   nor the daemon's own outputs as unknown (an input reaching only this one, because the
-///   input queue was full, is ignored here and shows as undelivered).
+/// The receive thread's LCM instance (on `LCM_DEFAULT_URL`) with two disjoint subscriptions,
+/// so that every message matches exactly one:
+/// - the input channels (`(POINTS|EGO)`; configured names contain no regex characters), with
+///   `lcm_queue_messages` places: decoded into `handover`, which drops the oldest of a stream
+///   when full (counted);
+/// - every other channel (`(?!(?:POINTS|EGO|outputs…)$).*`), with [`OTHER_QUEUE_MESSAGES`]:
+///   counts those that are not the daemon's own outputs as unknown.
 ///
-/// So the daemon's own outputs, which it hears over multicast loopback, and other traffic on
-/// the bus never take the inputs' places. While the receive thread is not scheduled the
-/// catch-all's 30 places fill first, and unknown-channel messages beyond them are not counted.
+/// Disjoint matters: liblcm's queue limits are counters per subscription, and a dispatch
+/// decrements every matching subscription whose counter is above 0, whichever accepted the
+/// message. A catch-all that also matched the inputs let input messages be kept on its count,
+/// so under overload the backlog of raw inputs had no bound. So the daemon's own outputs
+/// (heard over multicast loopback) and other traffic never take the inputs' places, and
+/// liblcm holds at most `lcm_queue_messages` + 1 inputs and 31 others. While the receive
+/// thread is not scheduled, unknown-channel messages beyond those 31 are not counted.
+///
+/// The second pattern needs a look-ahead, which liblcm's GRegex (PCRE) has; a liblcm built on
+/// POSIX regular expressions refuses it, and the daemon then runs without counting unknown
+/// channels (logged).
 pub fn receiver(
     decoder: &InputDecoder,
     handover: &HandOver,
@@ -83,13 +95,19 @@ pub fn receiver(
     let (d, q, c) = (decoder.clone(), handover.clone(), clock.clone());
     let inputs = move |channel: Option<&str>, data: &[u8]| {
         let class = channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch));
-        if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
-            if keep_raw {
-                msg.set_raw(data.to_vec());
+        match class {
+            ChannelClass::SensorPoints | ChannelClass::EgoState => {
+                if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
+                    if keep_raw {
+                        msg.set_raw(data.to_vec());
+                    }
+                    for _ in 0..q.push(msg) {
+                        d.counters().count_dropped();
+                    }
+                }
             }
-            for _ in 0..q.push(msg) {
-                d.counters().count_dropped();
-            }
+            // Not an input after all (PCRE's `$` also matches before a trailing newline).
+            ChannelClass::OwnOutput | ChannelClass::Unknown => d.counters().count_unknown_channel(),
         }
     };
     let [points, ego] = decoder.input_channels();
@@ -99,14 +117,24 @@ pub fn receiver(
         Box::new(inputs),
     )
     .map_err(create)?;
+    let known = std::iter::once(points)
+        .chain(std::iter::once(ego))
+        .chain(decoder.output_channels().iter().map(String::as_str))
+        .collect::<Vec<_>>()
+        .join("|");
     let d = decoder.clone();
     let others = move |channel: Option<&str>, _: &[u8]| {
         if channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch)) == ChannelClass::Unknown {
             d.counters().count_unknown_channel();
         }
     };
-    lcm.subscribe(".*", OTHER_QUEUE_MESSAGES, Box::new(others))
-        .map_err(create)?;
+    if let Err(e) = lcm.subscribe(
+        &format!("(?!(?:{known})$).*"),
+        OTHER_QUEUE_MESSAGES,
+        Box::new(others),
+    ) {
+        tracing::warn!(error = %e, "this liblcm has no look-ahead: unknown channels are not counted");
+    }
     Ok(lcm)
 }
 
@@ -155,13 +183,12 @@ pub fn spawn_receiver(
                     std::thread::sleep(Duration::from_millis(20));
                 }
             }
-            // What liblcm still holds was received: hand it on (bounded, the bus may not be
-            // quiet), then take the final kernel count.
-            for _ in 0..lcm_queue_messages + OTHER_QUEUE_MESSAGES {
-                if !matches!(lcm.handle_timeout(Duration::ZERO), Ok(true)) {
-                    break;
-                }
-            }
+            // What liblcm still holds was received: hand it on for at most DRAIN_AT_STOP (the
+            // bus may not be quiet, and decoding takes time), then take the final kernel count.
+            let drain_until = std::time::Instant::now() + DRAIN_AT_STOP;
+            while std::time::Instant::now() < drain_until
+                && matches!(lcm.handle_timeout(Duration::ZERO), Ok(true))
+            {}
             read_drops();
         })
         .map_err(|e| BusError::Thread(e.to_string()))?;

@@ -80,7 +80,7 @@ pub struct BusConfig {
     /// Input messages (all input channels together) liblcm may hold for the receive thread while
     /// that thread is not scheduled (liblcm's default is 30; when the queue is full liblcm drops
     /// the newest message, counted only by the bus witness as undelivered). Memory held is at
-    /// most this many raw input messages.
+    /// most this many raw input messages (+1: liblcm keeps limit + 1).
     pub lcm_queue_messages: usize,
     /// Input: `point_cloud_t`.
     pub sensor_points_channel: String,

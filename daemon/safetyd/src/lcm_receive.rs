@@ -1,10 +1,11 @@
 //! The receive thread's LCM instance on liblcm's C API: subscriptions by channel pattern, each
 //! with its own handler (getting the channel name and the message's raw bytes) and its own
-//! liblcm queue size. liblcm keeps a message while any subscription matching its channel has
-//! room in its queue and drops it otherwise (the newest, uncounted by liblcm; the bus witness,
-//! [`crate::lcm_witness`], counts it); each matching subscription with room gets it once.
-//! [`crate::bus::receiver`] uses one subscription for the input channels and one for
-//! everything, so the inputs' queue is theirs alone.
+//! liblcm queue limit. liblcm's limits are counters: a message arriving increments the counter
+//! of every matching subscription that is not over its limit, and is dropped (the newest,
+//! uncounted by liblcm; the bus witness, [`crate::lcm_witness`], counts it) if none was; a
+//! dispatch calls and decrements every matching subscription whose counter is above 0. So a
+//! limit bounds a subscription's backlog only when no other subscription matches the same
+//! channels: [`crate::bus::receiver`] makes its two subscriptions disjoint.
 
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::ptr::NonNull;

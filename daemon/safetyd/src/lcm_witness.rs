@@ -4,10 +4,11 @@
 //! ([`crate::bus`]); witnessed − decoded is what never reached the decoder, reported as
 //! `monitor_stats_t.msgs_undelivered`. While messages flow it also includes those still queued
 //! inside liblcm. Once the bus is quiet it is exact, with two caveats:
-//! - it is a lower bound if the witness's own socket dropped datagrams (reported at exit as
-//!   `witness drops`);
-//! - it does not count messages that arrive in the moment between liblcm's socket opening
-//!   and the witness starting to count, or that arrive during shutdown.
+//! - it is a lower bound if the witness's own socket dropped a message's first datagram
+//!   (its drops are reported at exit as `witness drops`), or missed messages that arrived in
+//!   the moment between liblcm's socket opening and the witness starting to count;
+//! - the witness stops after the receive thread, so at exit it includes input messages that
+//!   arrived after the daemon stopped receiving (0 on a quiet bus).
 //!
 //! LCM's UDP wire format: a short message is one datagram `"LC02"`, sequence number, channel
 //! (NUL-terminated), payload; a long one is fragmented into `"LC03"` datagrams (sequence number,
@@ -173,18 +174,26 @@ impl Witness {
         std::thread::Builder::new()
             .name("gvf-witness".into())
             .spawn(move || {
-                while !stop.is_requested() {
-                    // A datagram longer than the buffer is truncated: only its header is read.
-                    let Ok(n) = self.socket.recv(&mut buf) else {
-                        continue;
-                    };
-                    let Some(channel) = channel_of(&buf[..n]) else {
-                        continue;
+                let count = |datagram: &[u8]| {
+                    let Some(channel) = channel_of(datagram) else {
+                        return;
                     };
                     let class = std::str::from_utf8(channel)
                         .map_or(ChannelClass::Unknown, |ch| decoder.classify(ch));
                     if matches!(class, ChannelClass::SensorPoints | ChannelClass::EgoState) {
                         decoder.counters().witnessed.fetch_add(1, Ordering::Relaxed);
+                    }
+                };
+                while !stop.is_requested() {
+                    // A datagram longer than the buffer is truncated: only its header is read.
+                    if let Ok(n) = self.socket.recv(&mut buf) {
+                        count(&buf[..n]);
+                    }
+                }
+                // What arrived before the stop is counted too.
+                if self.socket.set_nonblocking(true).is_ok() {
+                    while let Ok(n) = self.socket.recv(&mut buf) {
+                        count(&buf[..n]);
                     }
                 }
                 let drops = crate::socket_drops::udp_drops_of_inode(self.inode());

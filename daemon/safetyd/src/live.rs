@@ -223,7 +223,10 @@ pub fn run_live(
         config.bus.lcm_queue_messages,
         witness.as_ref().map(Witness::inode),
     )?;
-    let witness = witness.and_then(|w| match w.spawn(decoder, stop.clone()) {
+    // The witness stops after the receive thread (its own signal), so what the receiver hands
+    // on while stopping is witnessed too.
+    let witness_stop = Arc::new(StopSignal::new());
+    let witness = witness.and_then(|w| match w.spawn(decoder, witness_stop.clone()) {
         Ok(thread) => Some(thread),
         Err(e) => {
             tracing::warn!(error = %e, "bus witness not started: msgs_undelivered stays 0");
@@ -250,17 +253,19 @@ pub fn run_live(
     .run(start_us, None, sink.as_dyn(), &mut telemetry);
     stop.request();
     join_bounded(receiver, RECEIVER_JOIN_TIMEOUT);
+    witness_stop.request();
     let witness_ran = witness.is_some();
     if let Some(w) = witness {
         join_bounded(w, RECEIVER_JOIN_TIMEOUT);
     }
     let input = counters.snapshot();
-    if witness_ran && (input.decoded_unwitnessed() > 0 || input.witness_dropped > 0) {
+    if witness_ran && input.decoded_unwitnessed() > 0 {
         tracing::warn!(
             decoded_unwitnessed = input.decoded_unwitnessed(),
             witness_drops = input.witness_dropped,
-            "the bus witness missed input messages (start-up, shutdown, or its own socket's \
-             drops): undelivered is a lower bound"
+            "the bus witness missed input messages that were decoded (at start-up, by its own \
+             socket's drops, or sent to liblcm's socket by another route than the group, e.g. \
+             unicast to the port): undelivered is a lower bound"
         );
     }
     let record = match sink {
