@@ -94,7 +94,7 @@ pub fn receiver(
     let mut lcm = LcmReceiver::new(None).map_err(create)?;
     let (d, q, c) = (decoder.clone(), handover.clone(), clock.clone());
     let inputs = move |channel: Option<&str>, data: &[u8]| {
-        let class = channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch));
+        let class = d.classify_name(channel);
         match class {
             ChannelClass::SensorPoints | ChannelClass::EgoState => {
                 if let Some(mut msg) = d.decode_input(class, data, c.now_us()) {
@@ -117,14 +117,14 @@ pub fn receiver(
         Box::new(inputs),
     )
     .map_err(create)?;
-    let known = std::iter::once(points)
-        .chain(std::iter::once(ego))
+    let known = [points, ego]
+        .into_iter()
         .chain(decoder.output_channels().iter().map(String::as_str))
         .collect::<Vec<_>>()
         .join("|");
     let d = decoder.clone();
     let others = move |channel: Option<&str>, _: &[u8]| {
-        if channel.map_or(ChannelClass::Unknown, |ch| d.classify(ch)) == ChannelClass::Unknown {
+        if d.classify_name(channel) == ChannelClass::Unknown {
             d.counters().count_unknown_channel();
         }
     };

@@ -257,6 +257,11 @@ impl InputDecoder {
         &self.outputs
     }
 
+    /// What a channel whose name may not be text is (`None`: not UTF-8, so unknown).
+    pub fn classify_name(&self, channel: Option<&str>) -> ChannelClass {
+        channel.map_or(ChannelClass::Unknown, |ch| self.classify(ch))
+    }
+
     /// What `channel` is.
     pub fn classify(&self, channel: &str) -> ChannelClass {
         if channel == self.sensor_points {

@@ -178,8 +178,7 @@ impl Witness {
                     let Some(channel) = channel_of(datagram) else {
                         return;
                     };
-                    let class = std::str::from_utf8(channel)
-                        .map_or(ChannelClass::Unknown, |ch| decoder.classify(ch));
+                    let class = decoder.classify_name(std::str::from_utf8(channel).ok());
                     if matches!(class, ChannelClass::SensorPoints | ChannelClass::EgoState) {
                         decoder.counters().witnessed.fetch_add(1, Ordering::Relaxed);
                     }

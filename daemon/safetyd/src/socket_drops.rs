@@ -14,23 +14,23 @@ pub fn udp_drops_of_this_process(except: Option<u64>) -> u64 {
     if let Some(inode) = except {
         inodes.remove(&inode);
     }
+    udp_drops_of_inodes(&inodes)
+}
+
+/// Kernel drops on the UDP socket with `inode` (0 if it is not found).
+pub fn udp_drops_of_inode(inode: u64) -> u64 {
+    udp_drops_of_inodes(&[inode].into_iter().collect())
+}
+
+/// Kernel drops on the UDP sockets with these inodes, from `/proc/self/net/udp` and `udp6`.
+fn udp_drops_of_inodes(inodes: &HashSet<u64>) -> u64 {
     if inodes.is_empty() {
         return 0;
     }
     ["/proc/self/net/udp", "/proc/self/net/udp6"]
         .iter()
         .filter_map(|p| std::fs::read_to_string(p).ok())
-        .map(|text| drops_of(&text, &inodes))
-        .sum()
-}
-
-/// Kernel drops on the UDP socket with `inode` (0 if it is not found).
-pub fn udp_drops_of_inode(inode: u64) -> u64 {
-    let one: HashSet<u64> = [inode].into_iter().collect();
-    ["/proc/self/net/udp", "/proc/self/net/udp6"]
-        .iter()
-        .filter_map(|p| std::fs::read_to_string(p).ok())
-        .map(|text| drops_of(&text, &one))
+        .map(|text| drops_of(&text, inodes))
         .sum()
 }
 
