@@ -234,6 +234,7 @@ pub struct PointPass {
     total_points: u32,
     front: Candidates,
     rear: Candidates,
+    small_keys: SmallKeys,
 }
 
 /// Everything the hot loop needs, copied into locals. The boxes and corridors share
@@ -307,12 +308,52 @@ struct CloudCounts {
     bad: u32,
 }
 
+/// What the hot loop computes for one point: box hits, non-finite flag and the
+/// corridor keys (range bits, `u32::MAX` outside the corridor) for both sides.
+/// NaN fails every comparison, so non-finite points are in no box and no corridor.
+#[derive(Clone, Copy)]
+struct PointHit {
+    front: u32,
+    rear: u32,
+    bad: u32,
+    front_key: u32,
+    rear_key: u32,
+}
+
+#[inline(always)]
+fn classify_point(k: &Kernel, x: f32, y: f32, z: f32) -> PointHit {
+    let (vx, vy, vz) = k.transform(x, y, z);
+    let finite = vx.is_finite() & vy.is_finite() & vz.is_finite();
+    let z_in = (vz >= k.z_lo_m) & (vz <= k.z_hi_m);
+    let ay = vy.abs();
+    let box_yz = (ay <= k.box_hw_m) & z_in;
+    let corr_yz = (ay <= k.corr_hw_m) & z_in;
+    let ahead = vx >= k.front_x_m;
+    let behind = vx <= k.rear_x_m;
+    let fm = ahead & (vx <= k.front_corr_hi_x_m) & corr_yz;
+    let rm = behind & (vx >= k.rear_corr_lo_x_m) & corr_yz;
+    PointHit {
+        front: (ahead & (vx <= k.front_box_hi_x_m) & box_yz) as u32,
+        rear: (behind & (vx >= k.rear_box_lo_x_m) & box_yz) as u32,
+        bad: (!finite) as u32,
+        front_key: if fm {
+            (vx - k.front_x_m).to_bits()
+        } else {
+            u32::MAX
+        },
+        rear_key: if rm {
+            (k.rear_x_m - vx).to_bits()
+        } else {
+            u32::MAX
+        },
+    }
+}
+
 /// The vectorisable hot loop over one cloud, in sub-blocks of [`SUB`] points:
 /// fused transform, box counts, non-finite count and masked corridor minima as
 /// plain scalar reductions (the loop vectoriser turns them into SIMD reductions;
 /// integer minima on the range bits — ranges are ≥ +0, so bit patterns order like
-/// values — because f32 min reductions are not vectorised without fast-math). NaN
-/// fails every comparison, so non-finite points are in no box and no corridor.
+/// values — because f32 min reductions are not vectorised without fast-math).
 /// Sub-blocks whose minimum beats `front_limit` / `rear_limit` (the candidate
 /// lists' thresholds) enter the block lists for the re-scan.
 #[inline(always)]
@@ -335,31 +376,12 @@ fn scan_cloud_body(
         let m = bx.len().min(by.len()).min(bz.len());
         let (bx, by, bz) = (&bx[..m], &by[..m], &bz[..m]);
         for i in 0..m {
-            let (vx, vy, vz) = k.transform(bx[i], by[i], bz[i]);
-            let finite = vx.is_finite() & vy.is_finite() & vz.is_finite();
-            bad += (!finite) as u32;
-            let z_in = (vz >= k.z_lo_m) & (vz <= k.z_hi_m);
-            let ay = vy.abs();
-            let box_yz = (ay <= k.box_hw_m) & z_in;
-            let corr_yz = (ay <= k.corr_hw_m) & z_in;
-            let ahead = vx >= k.front_x_m;
-            let behind = vx <= k.rear_x_m;
-            front += (ahead & (vx <= k.front_box_hi_x_m) & box_yz) as u32;
-            rear += (behind & (vx >= k.rear_box_lo_x_m) & box_yz) as u32;
-            let fm = ahead & (vx <= k.front_corr_hi_x_m) & corr_yz;
-            let fkey = if fm {
-                (vx - k.front_x_m).to_bits()
-            } else {
-                u32::MAX
-            };
-            fmin = fmin.min(fkey);
-            let rm = behind & (vx >= k.rear_corr_lo_x_m) & corr_yz;
-            let rkey = if rm {
-                (k.rear_x_m - vx).to_bits()
-            } else {
-                u32::MAX
-            };
-            rmin = rmin.min(rkey);
+            let h = classify_point(&k, bx[i], by[i], bz[i]);
+            front += h.front;
+            rear += h.rear;
+            bad += h.bad;
+            fmin = fmin.min(h.front_key);
+            rmin = rmin.min(h.rear_key);
         }
         c.front += front;
         c.rear += rear;
@@ -372,6 +394,69 @@ fn scan_cloud_body(
         }
     }
     c
+}
+
+/// Corridor keys of a small cloud (at most one sub-block), one per point: scratch
+/// kept in [`PointPass`], written before it is read.
+#[derive(Debug, Clone)]
+struct SmallKeys {
+    front: [u32; SUB],
+    rear: [u32; SUB],
+}
+
+/// The hot loop for a cloud of at most [`SUB`] points (radar): the same per-point
+/// work as [`scan_cloud_body`], but the corridor keys are stored per point, so the
+/// candidates are collected from the keys instead of by a second, transforming pass.
+#[inline(always)]
+fn scan_small_body(
+    k: &Kernel,
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    keys: &mut SmallKeys,
+) -> CloudCounts {
+    let k = *k;
+    let m = xs.len().min(ys.len()).min(zs.len()).min(SUB);
+    let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
+    let (fk, rk) = (&mut keys.front[..m], &mut keys.rear[..m]);
+    let (mut front, mut rear, mut bad) = (0u32, 0u32, 0u32);
+    for i in 0..m {
+        let h = classify_point(&k, xs[i], ys[i], zs[i]);
+        front += h.front;
+        rear += h.rear;
+        bad += h.bad;
+        fk[i] = h.front_key;
+        rk[i] = h.rear_key;
+    }
+    CloudCounts { front, rear, bad }
+}
+
+/// [`scan_small_body`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 (checked by [`scan_small`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn scan_small_avx2(
+    k: &Kernel,
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    keys: &mut SmallKeys,
+) -> CloudCounts {
+    scan_small_body(k, xs, ys, zs, keys)
+}
+
+/// Runtime-dispatched small-cloud scan.
+fn scan_small(k: &Kernel, xs: &[f32], ys: &[f32], zs: &[f32], keys: &mut SmallKeys) -> CloudCounts {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 support was just detected.
+            return unsafe { scan_small_avx2(k, xs, ys, zs, keys) };
+        }
+    }
+    scan_small_body(k, xs, ys, zs, keys)
 }
 
 /// The same loop compiled for AVX2 (8 lanes, native unsigned min).
@@ -433,6 +518,10 @@ impl PointPass {
             total_points: 0,
             front: Candidates::new(),
             rear: Candidates::new(),
+            small_keys: SmallKeys {
+                front: [u32::MAX; SUB],
+                rear: [u32::MAX; SUB],
+            },
         }
     }
 
@@ -503,6 +592,12 @@ impl PointPass {
 
     /// Adds one cloud's points to this tick's counts and candidates.
     pub fn add_cloud(&mut self, cloud: &CloudView<'_>) -> Result<(), CloudError> {
+        self.add_cloud_via(cloud, cloud.len() <= SUB)
+    }
+
+    /// [`PointPass::add_cloud`] by the small-cloud path (at most [`SUB`] points) or the
+    /// sub-block path; both give the same result (tested).
+    fn add_cloud_via(&mut self, cloud: &CloudView<'_>, small: bool) -> Result<(), CloudError> {
         cloud.validate()?;
         let k = self.kernel(cloud);
         let n = cloud.len();
@@ -513,6 +608,10 @@ impl PointPass {
         } else {
             None
         };
+        if small && n <= SUB {
+            self.add_small_cloud(&k, cloud, doppler);
+            return Ok(());
+        }
         let mut front_blocks = BlockList::new();
         let mut rear_blocks = BlockList::new();
         let limits = (
@@ -527,9 +626,7 @@ impl PointPass {
             limits,
             (&mut front_blocks, &mut rear_blocks),
         );
-        self.front_points += c.front;
-        self.rear_points += c.rear;
-        self.nonfinite_points += c.bad;
+        self.add_counts(c);
         // Re-scan only the blocks that can hold one of the nearest points, nearest
         // first; stop once a block's minimum cannot beat the candidate list.
         for &(bits, s0) in &front_blocks.items[..front_blocks.len] {
@@ -547,6 +644,34 @@ impl PointPass {
         Ok(())
     }
 
+    fn add_counts(&mut self, c: CloudCounts) {
+        self.front_points += c.front;
+        self.rear_points += c.rear;
+        self.nonfinite_points += c.bad;
+    }
+
+    /// A cloud of at most one sub-block: one vector pass that keeps every point's
+    /// corridor keys, then the candidates straight from the keys, in point order (the
+    /// order the re-scan of that one block would insert them in). The ranges are the
+    /// key bits, computed by the same f32 operations as the re-scan's.
+    fn add_small_cloud(&mut self, k: &Kernel, cloud: &CloudView<'_>, doppler: Option<&[f32]>) {
+        let c = scan_small(k, cloud.x, cloud.y, cloud.z, &mut self.small_keys);
+        self.add_counts(c);
+        // The thresholds only change when a candidate is inserted.
+        let mut front_limit = threshold_bits(self.front.threshold_m());
+        let mut rear_limit = threshold_bits(self.rear.threshold_m());
+        for i in 0..cloud.len() {
+            let (fk, rk) = (self.small_keys.front[i], self.small_keys.rear[i]);
+            if fk < front_limit || rk < rear_limit {
+                let front = (fk < front_limit).then(|| f32::from_bits(fk));
+                let rear = (rk < rear_limit).then(|| f32::from_bits(rk));
+                self.insert_point(k, cloud, doppler, i, front, rear);
+                front_limit = threshold_bits(self.front.threshold_m());
+                rear_limit = threshold_bits(self.rear.threshold_m());
+            }
+        }
+    }
+
     /// Scalar re-scan of one sub-block to collect corridor candidates (≤ 2·K blocks per cloud).
     #[allow(clippy::too_many_arguments)]
     fn rescan(
@@ -559,49 +684,63 @@ impl PointPass {
         want_front: bool,
         want_rear: bool,
     ) {
-        let radar = cloud.sensor_kind == SensorKind::Radar;
         for i in start..end {
-            let (x, y, z) = (cloud.x[i], cloud.y[i], cloud.z[i]);
-            let (vx, vy, vz) = k.transform(x, y, z);
+            let (vx, vy, vz) = k.transform(cloud.x[i], cloud.y[i], cloud.z[i]);
             let front = k
                 .front_range(vx, vy, vz)
                 .filter(|&r| want_front && r < self.front.threshold_m());
             let rear = k
                 .rear_range(vx, vy, vz)
                 .filter(|&r| want_rear && r < self.rear.threshold_m());
-            if front.is_none() && rear.is_none() {
-                continue;
+            if front.is_some() || rear.is_some() {
+                self.insert_point(k, cloud, doppler, i, front, rear);
             }
-            // Longitudinal rate of the point's x from the doppler:
-            // v_radial = cos(los, x) · d(vx)/dt.
-            let dxdt = match doppler {
-                Some(d) => {
-                    let norm = (x * x + y * y + z * z).sqrt();
-                    let cos = if norm > 0.0 { vx / norm } else { 0.0 };
-                    if cos.abs() >= MIN_LOS_COS && d[i].is_finite() {
-                        d[i] / cos
-                    } else {
-                        f32::NAN
-                    }
+        }
+    }
+
+    /// Inserts point `i` as a front and/or rear candidate at the given ranges, with
+    /// its doppler range rate.
+    fn insert_point(
+        &mut self,
+        k: &Kernel,
+        cloud: &CloudView<'_>,
+        doppler: Option<&[f32]>,
+        i: usize,
+        front: Option<f32>,
+        rear: Option<f32>,
+    ) {
+        let radar = cloud.sensor_kind == SensorKind::Radar;
+        // Longitudinal rate of the point's x from the doppler:
+        // v_radial = cos(los, x) · d(vx)/dt.
+        let dxdt = match doppler {
+            Some(d) => {
+                let (x, y, z) = (cloud.x[i], cloud.y[i], cloud.z[i]);
+                let vx = k.transform(x, y, z).0;
+                let norm = (x * x + y * y + z * z).sqrt();
+                let cos = if norm > 0.0 { vx / norm } else { 0.0 };
+                if cos.abs() >= MIN_LOS_COS && d[i].is_finite() {
+                    d[i] / cos
+                } else {
+                    f32::NAN
                 }
-                None => f32::NAN,
-            };
-            if let Some(r) = front {
-                // Front range = vx − bumper: d range/dt = d(vx)/dt.
-                self.front.insert(Candidate {
-                    range_m: r,
-                    rate_mps: dxdt,
-                    radar,
-                });
             }
-            if let Some(r) = rear {
-                // Rear range = bumper − vx: d range/dt = −d(vx)/dt.
-                self.rear.insert(Candidate {
-                    range_m: r,
-                    rate_mps: -dxdt,
-                    radar,
-                });
-            }
+            None => f32::NAN,
+        };
+        if let Some(r) = front {
+            // Front range = vx − bumper: d range/dt = d(vx)/dt.
+            self.front.insert(Candidate {
+                range_m: r,
+                rate_mps: dxdt,
+                radar,
+            });
+        }
+        if let Some(r) = rear {
+            // Rear range = bumper − vx: d range/dt = −d(vx)/dt.
+            self.rear.insert(Candidate {
+                range_m: r,
+                rate_mps: -dxdt,
+                radar,
+            });
         }
     }
 
@@ -845,6 +984,61 @@ mod tests {
         assert_eq!(fa.items, fb.items);
         assert_eq!(ra.items, rb.items);
         assert_eq!(fa.len, CANDIDATES);
+    }
+
+    #[test]
+    fn small_cloud_path_equals_sub_block_path() {
+        // Clouds of up to one sub-block take the key-buffer path; it must give exactly
+        // what the sub-block scan and re-scan give, across clouds of one tick (radar with
+        // doppler, ties, non-finite points, candidates carried over from a first cloud).
+        let iso = crate::geometry::Extrinsics {
+            x_m: 3.6,
+            z_m: 0.5,
+            yaw_rad: 0.02,
+            ..Default::default()
+        }
+        .vehicle_from_sensor();
+        let f = |i: usize, a: f32| ((i as f32 * a).sin() * 43758.547).fract();
+        for n in [0usize, 1, 7, 64, 127, SUB] {
+            let x: Vec<f32> = (0..n)
+                .map(|i| -90.0 + 200.0 * f(i, 12.9898).abs())
+                .collect();
+            let mut y: Vec<f32> = (0..n).map(|i| 3.0 * f(i, 78.233)).collect();
+            let z: Vec<f32> = (0..n).map(|i| 1.0 * f(i, 39.425).abs()).collect();
+            let v: Vec<f32> = (0..n).map(|i| 10.0 * f(i, 3.17)).collect();
+            let mut x = x;
+            if n > 5 {
+                y[3] = f32::NAN;
+                // Points 4 and 5: the same place ahead (a tie among the nearest
+                // candidates, kept in point order), different doppler.
+                (x[4], y[4], x[5], y[5]) = (5.0, 0.0, 5.0, 0.0);
+            }
+            let cloud = CloudView::new(SensorKind::Radar, &iso, &x, &y, &z, &v).unwrap();
+            let first = CloudView::new(SensorKind::Lidar, &iso, &x, &z, &y, &[]).unwrap();
+            let (mut a, mut b) = (pass(), pass());
+            for p in [&mut a, &mut b] {
+                p.begin(22.0, 9.0);
+                p.add_cloud_via(&first, false).unwrap();
+            }
+            a.add_cloud_via(&cloud, true).unwrap();
+            b.add_cloud_via(&cloud, false).unwrap();
+            assert_eq!(a.result(), b.result(), "n = {n}");
+            // Bit patterns: a lidar candidate's rate is NaN.
+            let bits = |c: &Candidates| -> Vec<(u32, u32, bool)> {
+                c.items[..c.len]
+                    .iter()
+                    .map(|c| (c.range_m.to_bits(), c.rate_mps.to_bits(), c.radar))
+                    .collect()
+            };
+            assert_eq!(bits(&a.front), bits(&b.front), "n = {n}");
+            assert_eq!(bits(&a.rear), bits(&b.rear), "n = {n}");
+            if n >= 64 {
+                assert!(
+                    a.front.len > 0 && a.rear.len > 0,
+                    "n = {n}: the test must see candidates"
+                );
+            }
+        }
     }
 
     #[test]
