@@ -6,15 +6,17 @@
 //! faces), and keep the nearest few corridor points in front of the front bumper
 //! and behind the rear bumper.
 //!
-//! The hot loop is written for auto-vectorisation: structure-of-arrays input, f32,
-//! branchless counting and masked minima keyed on the range bits (integer min
-//! reductions vectorise; f32 ones do not without fast-math). It is compiled twice,
-//! baseline and AVX2, and dispatched at run time once per cloud. The loop keeps one
-//! corridor minimum per 128-point sub-block per side; corridor candidates are then
-//! collected by a scalar re-scan of at most [`CANDIDATES`] sub-blocks per side, those
-//! with the smallest minima (the nearest points can only be there), nearest first.
-//! Transform, counts and keys use the same f32 operations on both paths, so the
-//! re-scan sees exactly the ranges the vector loop saw.
+//! The hot loop works on structure-of-arrays f32 input with branchless counting and
+//! masked minima keyed on the range bits (integer minima; ranges are ≥ +0, so their
+//! bit patterns order like the values). It exists twice: in plain Rust for
+//! auto-vectorisation (the baseline build) and with AVX2 intrinsics ([`avx2`], 8 points
+//! per step), dispatched at run time once per cloud. The loop keeps one corridor
+//! minimum per 128-point sub-block per side; corridor candidates are then collected by
+//! a scalar re-scan of at most [`CANDIDATES`] sub-blocks per side, those with the
+//! smallest minima (the nearest points can only be there), nearest first. A cloud of at
+//! most one sub-block (radar) keeps every point's keys from the loop instead and takes
+//! its candidates from them. Transform, counts and keys use the same f32 operations on
+//! every path, so the candidates see exactly the ranges the vector loop saw.
 //!
 //! **Outlier rule (nearest object):** the [`CANDIDATES`] nearest corridor points per
 //! side are kept (over all clouds of the tick); the nearest object is the nearest
@@ -32,6 +34,9 @@ use nalgebra::{Matrix3, Vector3};
 use crate::cloud::{CloudError, CloudView, SensorKind};
 use crate::geometry::VehicleGeometry;
 use crate::zones::{front_box, rear_box, AxisBox, CorridorParams, ZoneParams};
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 /// Number of nearest corridor points kept per side for the outlier rule.
 pub const CANDIDATES: usize = 8;
@@ -349,123 +354,101 @@ fn classify_point(k: &Kernel, x: f32, y: f32, z: f32) -> PointHit {
     }
 }
 
-/// The vectorisable hot loop over one cloud, in sub-blocks of [`SUB`] points:
-/// fused transform, box counts, non-finite count and masked corridor minima as
-/// plain scalar reductions (the loop vectoriser turns them into SIMD reductions;
-/// integer minima on the range bits — ranges are ≥ +0, so bit patterns order like
-/// values — because f32 min reductions are not vectorised without fast-math).
-/// Sub-blocks whose minimum beats `front_limit` / `rear_limit` (the candidate
-/// lists' thresholds) enter the block lists for the re-scan.
+/// Counts and corridor minima of one sub-block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct BlockScan {
+    front: u32,
+    rear: u32,
+    bad: u32,
+    front_min: u32,
+    rear_min: u32,
+}
+
+/// The hot loop over one sub-block (at most [`SUB`] points) in plain Rust: fused
+/// transform, box counts, non-finite count and masked corridor minima as scalar
+/// reductions (the loop vectoriser turns them into SIMD reductions; integer minima on
+/// the range bits — ranges are ≥ +0, so bit patterns order like values — because f32
+/// min reductions are not vectorised without fast-math). With `STORE` every point's
+/// corridor keys are also written to `front_keys` / `rear_keys` (the small-cloud path).
 #[inline(always)]
-fn scan_cloud_body(
+fn scan_block_scalar<const STORE: bool>(
     k: &Kernel,
     xs: &[f32],
     ys: &[f32],
     zs: &[f32],
-    limits: (u32, u32),
-    blocks: (&mut BlockList, &mut BlockList),
-) -> CloudCounts {
-    let k = *k;
-    let (front_limit, rear_limit) = limits;
-    let (front_blocks, rear_blocks) = blocks;
-    let mut c = CloudCounts::default();
-    let sub_blocks = xs.chunks(SUB).zip(ys.chunks(SUB)).zip(zs.chunks(SUB));
-    for (sb, ((bx, by), bz)) in sub_blocks.enumerate() {
-        let (mut front, mut rear, mut bad) = (0u32, 0u32, 0u32);
-        let (mut fmin, mut rmin) = (u32::MAX, u32::MAX);
-        let m = bx.len().min(by.len()).min(bz.len());
-        let (bx, by, bz) = (&bx[..m], &by[..m], &bz[..m]);
+    front_keys: &mut [u32],
+    rear_keys: &mut [u32],
+) -> BlockScan {
+    let m = xs.len().min(ys.len()).min(zs.len());
+    let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
+    let mut s = BlockScan {
+        front: 0,
+        rear: 0,
+        bad: 0,
+        front_min: u32::MAX,
+        rear_min: u32::MAX,
+    };
+    let (mut front, mut rear, mut bad) = (0u32, 0u32, 0u32);
+    let (mut fmin, mut rmin) = (u32::MAX, u32::MAX);
+    if STORE {
+        let (fk, rk) = (&mut front_keys[..m], &mut rear_keys[..m]);
         for i in 0..m {
-            let h = classify_point(&k, bx[i], by[i], bz[i]);
+            let h = classify_point(k, xs[i], ys[i], zs[i]);
+            front += h.front;
+            rear += h.rear;
+            bad += h.bad;
+            fmin = fmin.min(h.front_key);
+            rmin = rmin.min(h.rear_key);
+            fk[i] = h.front_key;
+            rk[i] = h.rear_key;
+        }
+    } else {
+        for i in 0..m {
+            let h = classify_point(k, xs[i], ys[i], zs[i]);
             front += h.front;
             rear += h.rear;
             bad += h.bad;
             fmin = fmin.min(h.front_key);
             rmin = rmin.min(h.rear_key);
         }
-        c.front += front;
-        c.rear += rear;
-        c.bad += bad;
-        if fmin < front_limit {
-            front_blocks.insert(fmin, sb * SUB);
+    }
+    (s.front, s.rear, s.bad, s.front_min, s.rear_min) = (front, rear, bad, fmin, rmin);
+    s
+}
+
+/// The loop over a cloud's sub-blocks with a given block scanner: sums the counts, and
+/// sub-blocks whose minimum beats `limits` (the candidate lists' thresholds) enter the
+/// block lists for the re-scan.
+#[inline(always)]
+fn scan_blocks(
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    limits: (u32, u32),
+    blocks: (&mut BlockList, &mut BlockList),
+    mut scan_block: impl FnMut(&[f32], &[f32], &[f32]) -> BlockScan,
+) -> CloudCounts {
+    let (front_limit, rear_limit) = limits;
+    let (front_blocks, rear_blocks) = blocks;
+    let mut c = CloudCounts::default();
+    let sub_blocks = xs.chunks(SUB).zip(ys.chunks(SUB)).zip(zs.chunks(SUB));
+    for (sb, ((bx, by), bz)) in sub_blocks.enumerate() {
+        let s = scan_block(bx, by, bz);
+        c.front += s.front;
+        c.rear += s.rear;
+        c.bad += s.bad;
+        if s.front_min < front_limit {
+            front_blocks.insert(s.front_min, sb * SUB);
         }
-        if rmin < rear_limit {
-            rear_blocks.insert(rmin, sb * SUB);
+        if s.rear_min < rear_limit {
+            rear_blocks.insert(s.rear_min, sb * SUB);
         }
     }
     c
 }
 
-/// Corridor keys of a small cloud (at most one sub-block), one per point: scratch
-/// kept in [`PointPass`], written before it is read.
-#[derive(Debug, Clone)]
-struct SmallKeys {
-    front: [u32; SUB],
-    rear: [u32; SUB],
-}
-
-/// The hot loop for a cloud of at most [`SUB`] points (radar): the same per-point
-/// work as [`scan_cloud_body`], but the corridor keys are stored per point, so the
-/// candidates are collected from the keys instead of by a second, transforming pass.
-#[inline(always)]
-fn scan_small_body(
-    k: &Kernel,
-    xs: &[f32],
-    ys: &[f32],
-    zs: &[f32],
-    keys: &mut SmallKeys,
-) -> CloudCounts {
-    let k = *k;
-    let m = xs.len().min(ys.len()).min(zs.len()).min(SUB);
-    let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
-    let (fk, rk) = (&mut keys.front[..m], &mut keys.rear[..m]);
-    let (mut front, mut rear, mut bad) = (0u32, 0u32, 0u32);
-    for i in 0..m {
-        let h = classify_point(&k, xs[i], ys[i], zs[i]);
-        front += h.front;
-        rear += h.rear;
-        bad += h.bad;
-        fk[i] = h.front_key;
-        rk[i] = h.rear_key;
-    }
-    CloudCounts { front, rear, bad }
-}
-
-/// [`scan_small_body`] compiled for AVX2.
-///
-/// # Safety
-/// The CPU must support AVX2 (checked by [`scan_small`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn scan_small_avx2(
-    k: &Kernel,
-    xs: &[f32],
-    ys: &[f32],
-    zs: &[f32],
-    keys: &mut SmallKeys,
-) -> CloudCounts {
-    scan_small_body(k, xs, ys, zs, keys)
-}
-
-/// Runtime-dispatched small-cloud scan.
-fn scan_small(k: &Kernel, xs: &[f32], ys: &[f32], zs: &[f32], keys: &mut SmallKeys) -> CloudCounts {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 support was just detected.
-            return unsafe { scan_small_avx2(k, xs, ys, zs, keys) };
-        }
-    }
-    scan_small_body(k, xs, ys, zs, keys)
-}
-
-/// The same loop compiled for AVX2 (8 lanes, native unsigned min).
-///
-/// # Safety
-/// The CPU must support AVX2 (checked by [`scan_cloud`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn scan_cloud_avx2(
+/// The baseline build of the cloud scan (any x86-64 / other targets).
+fn scan_cloud_baseline(
     k: &Kernel,
     xs: &[f32],
     ys: &[f32],
@@ -473,10 +456,14 @@ unsafe fn scan_cloud_avx2(
     limits: (u32, u32),
     blocks: (&mut BlockList, &mut BlockList),
 ) -> CloudCounts {
-    scan_cloud_body(k, xs, ys, zs, limits, blocks)
+    let k = *k;
+    scan_blocks(xs, ys, zs, limits, blocks, |bx, by, bz| {
+        scan_block_scalar::<false>(&k, bx, by, bz, &mut [], &mut [])
+    })
 }
 
-/// Runtime-dispatched cloud scan (AVX2 when available, else the baseline build).
+/// Runtime-dispatched cloud scan: the AVX2 kernel ([`avx2`]) when the CPU has it,
+/// else the baseline build. Both give identical results (tested).
 fn scan_cloud(
     k: &Kernel,
     xs: &[f32],
@@ -489,10 +476,49 @@ fn scan_cloud(
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 support was just detected.
-            return unsafe { scan_cloud_avx2(k, xs, ys, zs, limits, blocks) };
+            return unsafe { avx2::scan_cloud(k, xs, ys, zs, limits, blocks) };
         }
     }
-    scan_cloud_body(k, xs, ys, zs, limits, blocks)
+    scan_cloud_baseline(k, xs, ys, zs, limits, blocks)
+}
+
+/// Corridor keys of a small cloud (at most one sub-block), one per point: scratch
+/// kept in [`PointPass`], written before it is read.
+#[derive(Debug, Clone)]
+struct SmallKeys {
+    front: [u32; SUB],
+    rear: [u32; SUB],
+}
+
+/// The baseline build of the small-cloud scan.
+fn scan_small_baseline(
+    k: &Kernel,
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    keys: &mut SmallKeys,
+) -> CloudCounts {
+    let s = scan_block_scalar::<true>(k, xs, ys, zs, &mut keys.front, &mut keys.rear);
+    CloudCounts {
+        front: s.front,
+        rear: s.rear,
+        bad: s.bad,
+    }
+}
+
+/// Runtime-dispatched scan of a cloud of at most [`SUB`] points (radar): the same
+/// per-point work as [`scan_cloud`], but every point's corridor keys are stored, so
+/// the candidates are collected from the keys instead of by a second, transforming pass.
+fn scan_small(k: &Kernel, xs: &[f32], ys: &[f32], zs: &[f32], keys: &mut SmallKeys) -> CloudCounts {
+    debug_assert!(xs.len() <= SUB);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 support was just detected.
+            return unsafe { avx2::scan_small(k, xs, ys, zs, keys) };
+        }
+    }
+    scan_small_baseline(k, xs, ys, zs, keys)
 }
 
 /// Bits of a non-negative threshold (∞ → `u32::MAX`-like ordering preserved).
@@ -944,6 +970,24 @@ mod tests {
         assert_eq!(r.total_points, 1002);
     }
 
+    /// The dispatched scan (AVX2 on most x86-64 machines) and the baseline build give
+    /// identical counts and block lists; returns the counts and the front list's length.
+    fn assert_scans_agree(k: &Kernel, x: &[f32], y: &[f32], z: &[f32]) -> (CloudCounts, usize) {
+        let (mut fa, mut ra, mut fb, mut rb) = (
+            BlockList::new(),
+            BlockList::new(),
+            BlockList::new(),
+            BlockList::new(),
+        );
+        let lim = (u32::MAX, u32::MAX);
+        let a = scan_cloud(k, x, y, z, lim, (&mut fa, &mut ra));
+        let b = scan_cloud_baseline(k, x, y, z, lim, (&mut fb, &mut rb));
+        assert_eq!((a.front, a.rear, a.bad), (b.front, b.rear, b.bad));
+        assert_eq!((fa.items, fa.len), (fb.items, fb.len));
+        assert_eq!((ra.items, ra.len), (rb.items, rb.len));
+        (a, fa.len)
+    }
+
     #[test]
     fn baseline_and_dispatched_scans_agree() {
         // The dispatched scan (AVX2 on most x86-64 machines) and the baseline build of
@@ -969,21 +1013,81 @@ mod tests {
         y[4000] = f32::INFINITY;
         let c = CloudView::new(SensorKind::Lidar, &iso, &x, &y, &z, &[]).unwrap();
         let k = p.kernel(&c);
-        let (mut fa, mut ra, mut fb, mut rb) = (
-            BlockList::new(),
-            BlockList::new(),
-            BlockList::new(),
-            BlockList::new(),
-        );
-        let lim = (u32::MAX, u32::MAX);
-        let a = scan_cloud(&k, &x, &y, &z, lim, (&mut fa, &mut ra));
-        let b = scan_cloud_body(&k, &x, &y, &z, lim, (&mut fb, &mut rb));
-        assert_eq!((a.front, a.rear, a.bad), (b.front, b.rear, b.bad));
+        let (a, front_blocks) = assert_scans_agree(&k, &x, &y, &z);
         assert_eq!(a.bad, 2);
         assert!(a.front > 0 && a.rear > 0, "{a:?}");
-        assert_eq!(fa.items, fb.items);
-        assert_eq!(ra.items, rb.items);
-        assert_eq!(fa.len, CANDIDATES);
+        assert_eq!(front_blocks, CANDIDATES);
+        // The small-cloud scan, every length up to one sub-block (tails of 0–7 points
+        // after the 8-point steps), keys point by point.
+        for n in 0..=SUB {
+            let (xs, ys, zs) = (&x[..n], &y[16..16 + n], &z[..n]);
+            let (mut ka, mut kb) = (
+                SmallKeys {
+                    front: [0; SUB],
+                    rear: [0; SUB],
+                },
+                SmallKeys {
+                    front: [1; SUB],
+                    rear: [1; SUB],
+                },
+            );
+            let a = scan_small(&k, xs, ys, zs, &mut ka);
+            let b = scan_small_baseline(&k, xs, ys, zs, &mut kb);
+            assert_eq!(
+                (a.front, a.rear, a.bad),
+                (b.front, b.rear, b.bad),
+                "n = {n}"
+            );
+            assert_eq!(ka.front[..n], kb.front[..n], "n = {n}");
+            assert_eq!(ka.rear[..n], kb.rear[..n], "n = {n}");
+        }
+    }
+
+    #[test]
+    fn dispatched_scan_agrees_on_faces_and_non_finite_values() {
+        // Points exactly on every face, just inside and outside, and NaN / ±∞ in each
+        // coordinate: the AVX2 comparisons must treat them as the scalar ones do.
+        let mut p = pass();
+        p.begin(20.0, 10.0);
+        let iso = nalgebra::Isometry3::identity();
+        let probe = CloudView::new(SensorKind::Lidar, &iso, &[0.0], &[0.0], &[0.0], &[]).unwrap();
+        let k = p.kernel(&probe);
+        let xs_faces = [
+            k.front_x_m,
+            k.front_box_hi_x_m,
+            k.front_corr_hi_x_m,
+            k.rear_x_m,
+            k.rear_box_lo_x_m,
+            k.rear_corr_lo_x_m,
+            10.0,
+            -3.0,
+        ];
+        let ys_faces = [0.0, k.box_hw_m, -k.box_hw_m, k.corr_hw_m, -k.corr_hw_m];
+        let zs_faces = [k.z_lo_m, k.z_hi_m, 1.0];
+        let odd = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0];
+        let (mut x, mut y, mut z) = (Vec::new(), Vec::new(), Vec::new());
+        for &fx in &xs_faces {
+            for dx in [-1e-3f32, 0.0, 1e-3] {
+                for &fy in &ys_faces {
+                    for &fz in &zs_faces {
+                        x.push(fx + dx);
+                        y.push(fy);
+                        z.push(fz);
+                    }
+                }
+            }
+        }
+        for &v in &odd {
+            for c in 0..3 {
+                let mut q = [10.0f32, 0.0, 1.0];
+                q[c] = v;
+                x.push(q[0]);
+                y.push(q[1]);
+                z.push(q[2]);
+            }
+        }
+        let (a, _) = assert_scans_agree(&k, &x, &y, &z);
+        assert!(a.front > 0 && a.rear > 0 && a.bad == 9, "{a:?}");
     }
 
     #[test]
