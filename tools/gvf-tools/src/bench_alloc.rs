@@ -11,10 +11,15 @@
 //! (that is the receive thread's work); 100 warm-up ticks, then every `Pipeline::tick` is
 //! counted. Sinks: a discarding sink (the pipeline alone), and inside a private namespace the
 //! daemon's `LcmSink` on `udpm://` (the live path). A breakdown counts single components.
+//!
+//! A second counter, this binary's `#[global_allocator]` (a counting wrapper around
+//! `std::alloc::System`), sees only Rust's allocations in the same window, so the per-tick
+//! figure splits into the project's own code (Rust) and the rest (ONNX Runtime's C++).
 
 #[allow(dead_code)]
 mod bench_common;
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::ffi::c_void;
 use std::path::PathBuf;
@@ -42,6 +47,44 @@ extern "C" {
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 static FREES: AtomicU64 = AtomicU64::new(0);
 static BYTES: AtomicU64 = AtomicU64::new(0);
+/// Allocations through Rust's global allocator (a subset of `ALLOCS`).
+static RUST_ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+/// Counts Rust's allocations (and reallocations) while the thread counts, then forwards
+/// to `System` (which calls the interposed `malloc` family below).
+struct RustCounting;
+
+// SAFETY: forwards every call unchanged to `System`.
+unsafe impl GlobalAlloc for RustCounting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note_rust_alloc();
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note_rust_alloc();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note_rust_alloc();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: RustCounting = RustCounting;
+
+#[inline]
+fn note_rust_alloc() {
+    if COUNTING.with(Cell::get) {
+        RUST_ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
 
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
@@ -135,14 +178,15 @@ pub unsafe extern "C" fn posix_memalign(out: *mut *mut c_void, align: usize, siz
     0
 }
 
-/// (allocations, frees, bytes) made by `f` on this thread.
-fn count<R>(f: impl FnOnce() -> R) -> (R, [u64; 3]) {
-    let before = [&ALLOCS, &FREES, &BYTES].map(|c| c.load(Ordering::Relaxed));
+/// (allocations, frees, bytes, Rust allocations) made by `f` on this thread.
+fn count<R>(f: impl FnOnce() -> R) -> (R, [u64; 4]) {
+    let counters = [&ALLOCS, &FREES, &BYTES, &RUST_ALLOCS];
+    let before = counters.map(|c| c.load(Ordering::Relaxed));
     COUNTING.with(|c| c.set(true));
     let r = f();
     COUNTING.with(|c| c.set(false));
-    let after = [&ALLOCS, &FREES, &BYTES].map(|c| c.load(Ordering::Relaxed));
-    (r, [0, 1, 2].map(|i| after[i] - before[i]))
+    let after = counters.map(|c| c.load(Ordering::Relaxed));
+    (r, [0, 1, 2, 3].map(|i| after[i] - before[i]))
 }
 
 struct NullSink;
@@ -166,6 +210,10 @@ struct Case {
     ticks_with_allocs: u64,
     frees_per_tick_mean: f64,
     bytes_per_tick_mean: f64,
+    /// Of the allocations, those made through Rust's global allocator.
+    rust_allocs_total: u64,
+    rust_allocs_per_tick_mean: f64,
+    rust_allocs_per_tick_max: u64,
 }
 
 /// One component counted alone.
@@ -175,11 +223,14 @@ struct Part {
     calls: u64,
     allocs_per_call: f64,
     frees_per_call: f64,
+    rust_allocs_per_call: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
 struct Report {
     counter_self_check_allocs: u64,
+    /// The Rust counter's view of the same `vec![0; 100]`.
+    counter_self_check_rust_allocs: u64,
     cases: Vec<Case>,
     parts: Vec<Part>,
     models: String,
@@ -209,6 +260,7 @@ fn run_case(
     let period = config.period_us();
     let (mut total, mut max, mut with, mut frees, mut bytes, mut n) =
         (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let (mut rust_total, mut rust_max) = (0u64, 0u64);
     for k in 0..WARM + ticks {
         let now_us = t0 + k as i64 * period;
         while have && ev.utime <= now_us {
@@ -224,8 +276,10 @@ fn run_case(
             tick: k as i64,
             now_us,
         };
-        let ((), [a, f, b]) = count(|| pipeline.tick(&ctx, &mut *sink, None, &mut telemetry));
+        let ((), [a, f, b, ra]) = count(|| pipeline.tick(&ctx, &mut *sink, None, &mut telemetry));
         if k >= WARM {
+            rust_total += ra;
+            rust_max = rust_max.max(ra);
             n += 1;
             total += a;
             max = max.max(a);
@@ -248,6 +302,9 @@ fn run_case(
         ticks_with_allocs: with,
         frees_per_tick_mean: frees as f64 / nf,
         bytes_per_tick_mean: bytes as f64 / nf,
+        rust_allocs_total: rust_total,
+        rust_allocs_per_tick_mean: rust_total as f64 / nf,
+        rust_allocs_per_tick_max: rust_max,
     })
 }
 
@@ -255,7 +312,7 @@ fn part(name: &str, calls: u64, mut f: impl FnMut()) -> Part {
     for _ in 0..10 {
         f();
     }
-    let ((), [a, fr, _]) = count(|| {
+    let ((), [a, fr, _, ra]) = count(|| {
         for _ in 0..calls {
             f();
         }
@@ -265,6 +322,7 @@ fn part(name: &str, calls: u64, mut f: impl FnMut()) -> Part {
         calls,
         allocs_per_call: a as f64 / calls as f64,
         frees_per_call: fr as f64 / calls as f64,
+        rust_allocs_per_call: ra as f64 / calls as f64,
     }
 }
 
@@ -274,7 +332,7 @@ fn main() -> Result<()> {
         anyhow::bail!("usage: gvf-bench-alloc RADAR.lcmlog LIDAR.lcmlog WORKDIR [TICKS]");
     };
     let ticks: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(400);
-    let ((), [self_check, _, _]) = count(|| {
+    let ((), [self_check, _, _, self_check_rust]) = count(|| {
         std::hint::black_box(vec![0u8; 100]);
     });
     let root = gvf_safetyd::config::project_root();
@@ -340,20 +398,22 @@ fn main() -> Result<()> {
     ));
     let report = Report {
         counter_self_check_allocs: self_check,
+        counter_self_check_rust_allocs: self_check_rust,
         cases,
         parts,
         models: models.source.clone(),
     };
     for c in &report.cases {
         eprintln!(
-            "alloc {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any), {:.2} frees, {:.0} bytes per tick",
-            c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs, c.frees_per_tick_mean, c.bytes_per_tick_mean
+            "alloc {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
+            c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
+            c.rust_allocs_per_tick_mean, c.rust_allocs_per_tick_max, c.frees_per_tick_mean, c.bytes_per_tick_mean
         );
     }
     for p in &report.parts {
         eprintln!(
-            "alloc part {}: {:.2} allocations, {:.2} frees per call",
-            p.name, p.allocs_per_call, p.frees_per_call
+            "alloc part {}: {:.2} allocations ({:.2} Rust), {:.2} frees per call",
+            p.name, p.allocs_per_call, p.rust_allocs_per_call, p.frees_per_call
         );
     }
     println!("{}", serde_json::to_string(&report)?);

@@ -1,12 +1,14 @@
 //! Stage benchmarks of `gvf-tools bench stages`, each against its floor, interleaved in one run
 //! so that both sides see the same machine state:
-//! - box pass (gvf_core perception: transform, both safety boxes, corridor nearest, trackers)
-//!   over 131,072 and 64 points of recorded clouds vs a memcpy of the same x/y/z bytes;
+//! - box pass (gvf_core `PointPass`: transform, both safety boxes, corridor nearest) over
+//!   131,072 and 64 points of recorded clouds vs a memcpy of the same x/y/z bytes, and the
+//!   perception tick around it (the pass plus the two trackers);
 //! - `point_cloud_t` decode of the same clouds (the receive thread's work);
 //! - features (gvf_core `FeatureBuilder`);
-//! - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, and a
-//!   session with the daemon's options at batch 1 and 21) vs a native forward pass of the same
-//!   weights (plain Rust loops over the layers read back from the ONNX file by `gvf_train`);
+//! - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is
+//!   the batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a
+//!   native forward pass of the same weights (plain Rust loops over the layers read back from
+//!   the ONNX file by `gvf_train`);
 //! - controller (rule, Alg. 3), supervisor and rear alert.
 //!
 //! Sub-µs stages are timed in batches of calls (the clock costs ~20 ns); per-call values are
@@ -23,6 +25,7 @@ use gvf_core::control::{
 };
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::features::{EgoInput, FeatureBuilder, Features};
+use gvf_core::pass::PointPass;
 use gvf_core::{CloudView, Cumulant, Perception, PerceptionPipeline, SensorKind};
 use gvf_safetyd::model::GvfModel;
 use gvf_safetyd::Config;
@@ -67,8 +70,21 @@ pub struct Ratio {
     pub p99: f64,
     /// Minimum / minimum (the least disturbed sample of each).
     pub min: f64,
-    /// The target, as a maximum ratio.
-    pub target: f64,
+    /// The target, as a maximum ratio (`None`: reported beside a target row, no verdict).
+    pub target: Option<f64>,
+}
+
+impl Ratio {
+    /// `stage / floor` of two percentile summaries.
+    fn of(name: String, stage: &Pct, floor: &Pct, target: Option<f64>) -> Self {
+        Self {
+            name,
+            p50: stage.p50 as f64 / floor.p50.max(1) as f64,
+            p99: stage.p99 as f64 / floor.p99.max(1) as f64,
+            min: stage.min as f64 / floor.min.max(1) as f64,
+            target,
+        }
+    }
 }
 
 /// All stage results.
@@ -146,27 +162,42 @@ struct PassBench<'a> {
     kind: SensorKind,
     iso: Isometry3<f32>,
     cloud: &'a PointCloud,
+    pass: PointPass,
     pipeline: PerceptionPipeline,
     out: Perception,
     tick: i64,
 }
 
+/// The cloud as the pipeline sees it (doppler only for radar).
+fn cloud_view<'a>(kind: SensorKind, iso: &'a Isometry3<f32>, c: &'a PointCloud) -> CloudView<'a> {
+    CloudView {
+        sensor_kind: kind,
+        vehicle_from_sensor: iso,
+        x: &c.x,
+        y: &c.y,
+        z: &c.z,
+        radial_velocity: if kind == SensorKind::Radar {
+            &c.radial_velocity
+        } else {
+            &[]
+        },
+    }
+}
+
 impl PassBench<'_> {
+    /// The box pass alone: box lengths from the speeds, the points, the counts and
+    /// nearest objects.
     fn run_pass(&mut self) {
-        let c = self.cloud;
+        let view = cloud_view(self.kind, &self.iso, self.cloud);
+        self.pass.begin(20.0, 15.0);
+        let _ = self.pass.add_cloud(black_box(&view));
+        black_box(self.pass.result());
+    }
+
+    /// The perception tick: the box pass plus both trackers.
+    fn run_perception(&mut self) {
+        let view = cloud_view(self.kind, &self.iso, self.cloud);
         self.tick += 1;
-        let view = CloudView {
-            sensor_kind: self.kind,
-            vehicle_from_sensor: &self.iso,
-            x: &c.x,
-            y: &c.y,
-            z: &c.z,
-            radial_velocity: if self.kind == SensorKind::Radar {
-                &c.radial_velocity
-            } else {
-                &[]
-            },
-        };
         self.pipeline.begin_tick(self.tick * 50_000, 20.0);
         let _ = self.pipeline.add_cloud(black_box(&view));
         self.pipeline.finish_tick(&mut self.out);
@@ -192,6 +223,11 @@ fn pass_vs_memcpy(
         kind,
         iso,
         cloud,
+        pass: PointPass::new(
+            config.perception.geometry,
+            config.perception.zones,
+            config.perception.corridor,
+        ),
         pipeline: PerceptionPipeline::new(config.perception),
         out: Perception::default(),
         tick: 0,
@@ -207,7 +243,8 @@ fn pass_vs_memcpy(
     };
     // Tiny clouds: time a batch of calls so the clock's own cost does not dominate.
     let batch = if n < 1024 { 64 } else { 1 };
-    let (mut h_pass, mut h_copy, mut h_dec, mut h_feat) = (
+    let (mut h_pass, mut h_perc, mut h_copy, mut h_dec, mut h_feat) = (
+        ns_histogram(),
         ns_histogram(),
         ns_histogram(),
         ns_histogram(),
@@ -230,6 +267,11 @@ fn pass_vs_memcpy(
         let p = t.elapsed().as_nanos() as i64 / batch as i64;
         let t = Instant::now();
         for _ in 0..batch {
+            b.run_perception();
+        }
+        let q = t.elapsed().as_nanos() as i64 / batch as i64;
+        let t = Instant::now();
+        for _ in 0..batch {
             decoded
                 .decode_into(black_box(&encoded))
                 .context("decode point_cloud_t")?;
@@ -245,6 +287,7 @@ fn pass_vs_memcpy(
         if i >= warm {
             record(&mut h_copy, c);
             record(&mut h_pass, p);
+            record(&mut h_perc, q);
             record(&mut h_dec, d);
             record(&mut h_feat, f);
         }
@@ -252,6 +295,10 @@ fn pass_vs_memcpy(
     let tag = label.replace(' ', "_");
     for (name, h) in [
         (format!("box pass {label}"), &h_pass),
+        (
+            format!("perception tick (box pass + trackers) {label}"),
+            &h_perc,
+        ),
         (format!("memcpy x/y/z {label}"), &h_copy),
         (format!("decode point_cloud_t {label}"), &h_dec),
         (format!("features ({label} perception)"), &h_feat),
@@ -260,14 +307,19 @@ fn pass_vs_memcpy(
     }
     write_hgrm(hgrm_dir, &format!("box_pass_{tag}_ns"), &h_pass)?;
     write_hgrm(hgrm_dir, &format!("memcpy_{tag}_ns"), &h_copy)?;
-    let (p, c) = (pct(&h_pass), pct(&h_copy));
-    ratios.push(Ratio {
-        name: format!("box pass / memcpy, {label}"),
-        p50: p.p50 as f64 / c.p50.max(1) as f64,
-        p99: p.p99 as f64 / c.p99.max(1) as f64,
-        min: p.min as f64 / c.min.max(1) as f64,
-        target: 2.0,
-    });
+    let c = pct(&h_copy);
+    ratios.push(Ratio::of(
+        format!("box pass / memcpy, {label}"),
+        &pct(&h_pass),
+        &c,
+        Some(2.0),
+    ));
+    ratios.push(Ratio::of(
+        format!("perception tick / memcpy, {label}"),
+        &pct(&h_perc),
+        &c,
+        None,
+    ));
     Ok(features)
 }
 
@@ -455,14 +507,29 @@ fn inference(
         stage(stages, &format!("inference native, batch {batch}"), &h_nat);
         write_hgrm(hgrm_dir, &format!("inference_ort_b{batch}_ns"), &h_ort)?;
         write_hgrm(hgrm_dir, &format!("inference_native_b{batch}_ns"), &h_nat)?;
-        let (o, n) = (pct(&h_ort), pct(&h_nat));
-        ratios.push(Ratio {
-            name: format!("inference ORT / native, batch {batch}"),
-            p50: o.p50 as f64 / n.p50.max(1) as f64,
-            p99: o.p99 as f64 / n.p99.max(1) as f64,
-            min: o.min as f64 / n.min.max(1) as f64,
-            target: 1.5,
-        });
+        let n = pct(&h_nat);
+        if batch == 1 {
+            // The verdict at batch 1 is the daemon's own call (bound input and output).
+            ratios.push(Ratio::of(
+                "inference ORT (daemon GvfModel::predict) / native, batch 1".into(),
+                &pct(&h_daemon),
+                &n,
+                Some(1.5),
+            ));
+            ratios.push(Ratio::of(
+                "inference ORT (plain session run) / native, batch 1".into(),
+                &pct(&h_ort),
+                &n,
+                None,
+            ));
+        } else {
+            ratios.push(Ratio::of(
+                format!("inference ORT / native, batch {batch}"),
+                &pct(&h_ort),
+                &n,
+                Some(1.5),
+            ));
+        }
     }
     Ok(shapes)
 }
@@ -613,9 +680,12 @@ fn print(r: &StagesReport) {
         println!("{}", pct_line(&s.name, "ns", &s.ns));
     }
     for q in &r.ratios {
+        let target = q
+            .target
+            .map_or_else(|| "reported".to_string(), |t| format!("target <= {t}x"));
         println!(
-            "  ratio {:<40} p50 {:>6.2}x  p99 {:>6.2}x  min {:>6.2}x  (target <= {}x)",
-            q.name, q.p50, q.p99, q.min, q.target
+            "  ratio {:<40} p50 {:>6.2}x  p99 {:>6.2}x  min {:>6.2}x  ({target})",
+            q.name, q.p50, q.p99, q.min
         );
     }
     println!(

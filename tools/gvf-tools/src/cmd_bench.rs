@@ -409,14 +409,18 @@ pub fn report(out_dir: &Path) -> Result<()> {
                 f(q, &["p50"]).unwrap_or(f64::NAN),
                 f(q, &["p99"]).unwrap_or(f64::NAN),
                 f(q, &["min"]).unwrap_or(f64::NAN),
-                f(q, &["target"]).unwrap_or(f64::NAN),
+                f(q, &["target"]),
             );
+            let (target, ok) = match target {
+                Some(t) => (format!("≤ {t}× (p50)"), Some(p50 <= t)),
+                None => ("(reported)".to_string(), None),
+            };
             row(
                 &mut t,
                 name,
                 format!("{p50:.2}× (p50), {p99:.2}× (p99), {min:.2}× (min)"),
-                &format!("≤ {target}× (p50)"),
-                Some(p50 <= target),
+                &target,
+                ok,
             );
         }
         let _ = writeln!(
@@ -612,46 +616,54 @@ pub fn report(out_dir: &Path) -> Result<()> {
         );
         let _ = writeln!(
             d,
-            "Counter self-check (one `vec![0; 100]`): {} allocation(s). Models: {}.\n",
+            "Counter self-check (one `vec![0; 100]`): {} allocation(s), of which Rust's global allocator saw {}. Models: {}.\n",
             s(r, &["counter_self_check_allocs"]),
+            s(r, &["counter_self_check_rust_allocs"]),
             s(r, &["models"])
         );
-        let _ = writeln!(d, "| log | sink | ticks | allocations/tick (mean) | max | ticks with any | frees/tick | bytes/tick |\n|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(d, "| log | sink | ticks | allocations/tick (mean) | max | ticks with any | of them Rust (mean) | Rust max | frees/tick | bytes/tick |\n|---|---|---|---|---|---|---|---|---|---|");
         for c in r["cases"].as_array().into_iter().flatten() {
             let mean = f(c, &["allocs_per_tick_mean"]).unwrap_or(f64::NAN);
+            let rust = f(c, &["rust_allocs_per_tick_mean"]).unwrap_or(f64::NAN);
+            let case = format!("{} / {}", s(c, &["log"]), s(c, &["sink"]));
             row(
                 &mut t,
-                format!(
-                    "heap allocations per tick, {} / {}",
-                    s(c, &["log"]),
-                    s(c, &["sink"])
-                ),
+                format!("heap allocations per tick, {case}"),
                 format!("{mean:.2} (max {})", s(c, &["allocs_per_tick_max"])),
                 "0",
                 Some(mean == 0.0),
             );
+            row(
+                &mut t,
+                format!("of them through Rust's allocator (project code), {case}"),
+                format!("{rust:.2} (max {})", s(c, &["rust_allocs_per_tick_max"])),
+                "0",
+                Some(rust == 0.0),
+            );
             let _ = writeln!(
                 d,
-                "| {} | {} | {} | {mean:.2} | {} | {} | {:.2} | {:.0} |",
+                "| {} | {} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",
                 s(c, &["log"]),
                 s(c, &["sink"]),
                 s(c, &["ticks"]),
                 s(c, &["allocs_per_tick_max"]),
                 s(c, &["ticks_with_allocs"]),
+                s(c, &["rust_allocs_per_tick_max"]),
                 f(c, &["frees_per_tick_mean"]).unwrap_or(0.0),
                 f(c, &["bytes_per_tick_mean"]).unwrap_or(0.0)
             );
         }
         let _ = writeln!(
             d,
-            "\n| component alone | allocations/call | frees/call |\n|---|---|---|"
+            "\n| component alone | allocations/call | of them Rust | frees/call |\n|---|---|---|---|"
         );
         for p in r["parts"].as_array().into_iter().flatten() {
             let _ = writeln!(
                 d,
-                "| {} | {:.2} | {:.2} |",
+                "| {} | {:.2} | {:.2} | {:.2} |",
                 s(p, &["name"]),
                 f(p, &["allocs_per_call"]).unwrap_or(0.0),
+                f(p, &["rust_allocs_per_call"]).unwrap_or(0.0),
                 f(p, &["frees_per_call"]).unwrap_or(0.0)
             );
         }
