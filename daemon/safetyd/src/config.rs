@@ -60,7 +60,9 @@ pub struct TickConfig {
     pub replay_max_gap_s: f64,
     /// Live: this long before each deadline, when the loop is idle that long, run the models
     /// once on the last features with the results thrown away, so the tick starts with warm
-    /// caches (ms; 0 = off). Outputs do not change.
+    /// caches (ms; 0 = off). Outputs do not change. Equal to `spin_lead_ms` by default, so
+    /// the busy-wait follows the warm-up at once and the thread does not sleep (and lose its
+    /// caches) between the two.
     pub warm_up_lead_ms: f64,
     /// Live: the last stretch before each deadline the tick thread busy-waits instead of
     /// sleeping, so the tick starts without a scheduler wake-up (ms; 0 = off; at most 10, and
@@ -209,7 +211,7 @@ impl Default for TickConfig {
             future_tolerance_ms: 500.0,
             max_points_per_cloud: 262_144,
             replay_max_gap_s: 5.0,
-            warm_up_lead_ms: 1.0,
+            warm_up_lead_ms: 0.5,
             spin_lead_ms: 0.5,
         }
     }
