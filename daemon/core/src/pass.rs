@@ -291,17 +291,30 @@ impl Kernel {
         (vy.abs() <= self.corr_hw_m) & (vz >= self.z_lo_m) & (vz <= self.z_hi_m)
     }
 
+    /// Range ahead of the front bumper, unmasked. `+ 0.0` makes a −0 (vx = −0 with the
+    /// bumper at x = +0) +0, so the bits of every range in the corridor order like values.
+    #[inline(always)]
+    fn front_range_m(&self, vx: f32) -> f32 {
+        (vx - self.front_x_m) + 0.0
+    }
+
+    /// Range behind the rear bumper, unmasked (signed zero as in [`Self::front_range_m`]).
+    #[inline(always)]
+    fn rear_range_m(&self, vx: f32) -> f32 {
+        (self.rear_x_m - vx) + 0.0
+    }
+
     #[inline(always)]
     fn front_range(&self, vx: f32, vy: f32, vz: f32) -> Option<f32> {
         let m =
             (vx >= self.front_x_m) & (vx <= self.front_corr_hi_x_m) & self.in_corridor_yz(vy, vz);
-        m.then_some(vx - self.front_x_m)
+        m.then_some(self.front_range_m(vx))
     }
 
     #[inline(always)]
     fn rear_range(&self, vx: f32, vy: f32, vz: f32) -> Option<f32> {
         let m = (vx <= self.rear_x_m) & (vx >= self.rear_corr_lo_x_m) & self.in_corridor_yz(vy, vz);
-        m.then_some(self.rear_x_m - vx)
+        m.then_some(self.rear_range_m(vx))
     }
 }
 
@@ -342,12 +355,12 @@ fn classify_point(k: &Kernel, x: f32, y: f32, z: f32) -> PointHit {
         rear: (behind & (vx >= k.rear_box_lo_x_m) & box_yz) as u32,
         bad: (!finite) as u32,
         front_key: if fm {
-            (vx - k.front_x_m).to_bits()
+            k.front_range_m(vx).to_bits()
         } else {
             u32::MAX
         },
         rear_key: if rm {
-            (k.rear_x_m - vx).to_bits()
+            k.rear_range_m(vx).to_bits()
         } else {
             u32::MAX
         },
@@ -1088,6 +1101,58 @@ mod tests {
         }
         let (a, _) = assert_scans_agree(&k, &x, &y, &z);
         assert!(a.front > 0 && a.rear > 0 && a.bad == 9, "{a:?}");
+        // The small-cloud scans (keys stored) on the same points, a sub-block at a time.
+        for ((xs, ys), zs) in x.chunks(SUB).zip(y.chunks(SUB)).zip(z.chunks(SUB)) {
+            let mut ka = SmallKeys {
+                front: [0; SUB],
+                rear: [0; SUB],
+            };
+            let mut kb = ka.clone();
+            let a = scan_small(&k, xs, ys, zs, &mut ka);
+            let b = scan_small_baseline(&k, xs, ys, zs, &mut kb);
+            let n = xs.len();
+            assert_eq!((a.front, a.rear, a.bad), (b.front, b.rear, b.bad));
+            assert_eq!(ka.front[..n], kb.front[..n]);
+            assert_eq!(ka.rear[..n], kb.rear[..n]);
+        }
+    }
+
+    #[test]
+    fn a_negative_zero_range_is_a_candidate_on_every_path() {
+        // A sensor at the front bumper's x (so the bumper is at x = +0 in the loop's
+        // frame) and a point whose transformed x is −0: its range is 0, not −0, on the
+        // small-cloud path (AVX2 and baseline keys) and the sub-block path alike.
+        let g = VehicleGeometry::default();
+        let iso = nalgebra::Isometry3::translation(g.front_bumper_x_m, 0.0, 1.5);
+        // (−0·1 + (−1)·0) + (−1)·0 = −0.
+        let (x, y, z) = ([-0.0f32], [-1.0f32], [-1.0f32]);
+        let cloud = CloudView::new(SensorKind::Radar, &iso, &x, &y, &z, &[]).unwrap();
+        let k = pass().kernel(&cloud);
+        assert_eq!(k.front_x_m.to_bits(), 0.0f32.to_bits());
+        assert_eq!(
+            k.transform(x[0], y[0], z[0]).0.to_bits(),
+            (-0.0f32).to_bits()
+        );
+        let mut results = Vec::new();
+        for small in [true, false] {
+            let mut p = pass();
+            p.begin(10.0, 0.0);
+            p.add_cloud_via(&cloud, small).unwrap();
+            results.push(p.result());
+        }
+        assert_eq!(results[0], results[1]);
+        let nearest = results[0]
+            .front_nearest
+            .expect("the point is a radar object");
+        assert_eq!(nearest.range_m.to_bits(), 0.0f32.to_bits());
+        let mut keys = SmallKeys {
+            front: [1; SUB],
+            rear: [1; SUB],
+        };
+        scan_small_baseline(&k, &x, &y, &z, &mut keys);
+        assert_eq!(keys.front[0], 0);
+        scan_small(&k, &x, &y, &z, &mut keys);
+        assert_eq!(keys.front[0], 0);
     }
 
     #[test]

@@ -62,7 +62,7 @@ pub struct TickConfig {
     /// once on the last features with the results thrown away, so the tick starts with warm
     /// caches (ms; 0 = off). Outputs do not change. Equal to `spin_lead_ms` by default, so
     /// the busy-wait follows the warm-up at once and the thread does not sleep (and lose its
-    /// caches) between the two.
+    /// caches) between the two, unless the spin is capped at a quarter period (1 kHz).
     pub warm_up_lead_ms: f64,
     /// Live: the last stretch before each deadline the tick thread busy-waits instead of
     /// sleeping, so the tick starts without a scheduler wake-up (ms; 0 = off; at most 10, and

@@ -684,7 +684,7 @@ fn print(r: &StagesReport) {
             .target
             .map_or_else(|| "reported".to_string(), |t| format!("target <= {t}x"));
         println!(
-            "  ratio {:<40} p50 {:>6.2}x  p99 {:>6.2}x  min {:>6.2}x  ({target})",
+            "  ratio {:<64} p50 {:>6.2}x  p99 {:>6.2}x  min {:>6.2}x  ({target})",
             q.name, q.p50, q.p99, q.min
         );
     }

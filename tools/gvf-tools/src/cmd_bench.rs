@@ -624,7 +624,8 @@ pub fn report(out_dir: &Path) -> Result<()> {
         let _ = writeln!(d, "| log | sink | ticks | allocations/tick (mean) | max | ticks with any | of them Rust (mean) | Rust max | frees/tick | bytes/tick |\n|---|---|---|---|---|---|---|---|---|---|");
         for c in r["cases"].as_array().into_iter().flatten() {
             let mean = f(c, &["allocs_per_tick_mean"]).unwrap_or(f64::NAN);
-            let rust = f(c, &["rust_allocs_per_tick_mean"]).unwrap_or(f64::NAN);
+            // Absent from results written before the Rust counter existed: no verdict.
+            let rust = f(c, &["rust_allocs_per_tick_mean"]);
             let case = format!("{} / {}", s(c, &["log"]), s(c, &["sink"]));
             row(
                 &mut t,
@@ -635,11 +636,15 @@ pub fn report(out_dir: &Path) -> Result<()> {
             );
             row(
                 &mut t,
-                format!("of them through Rust's allocator (project code), {case}"),
-                format!("{rust:.2} (max {})", s(c, &["rust_allocs_per_tick_max"])),
+                format!("of them through Rust's allocator (the project's Rust code, `ort`, std), {case}"),
+                rust.map_or_else(
+                    || "(not measured)".to_string(),
+                    |r| format!("{r:.2} (max {})", s(c, &["rust_allocs_per_tick_max"])),
+                ),
                 "0",
-                Some(rust == 0.0),
+                rust.map(|r| r == 0.0),
             );
+            let rust = rust.unwrap_or(f64::NAN);
             let _ = writeln!(
                 d,
                 "| {} | {} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",

@@ -217,15 +217,17 @@ fn scan_block<const STORE: bool>(
         );
         front = _mm256_sub_epi32(front, _mm256_castps_si256(in_front));
         rear = _mm256_sub_epi32(rear, _mm256_castps_si256(in_rear));
-        // Key = range bits inside the corridor, u32::MAX outside.
+        // Key = range bits inside the corridor, u32::MAX outside; `+ 0` makes a −0
+        // range +0, as `Kernel::front_range_m` does.
+        let zero = _mm256_setzero_ps();
         let fkey = _mm256_blendv_epi8(
             c.all_ones,
-            _mm256_castps_si256(_mm256_sub_ps(vx, c.front_x)),
+            _mm256_castps_si256(_mm256_add_ps(_mm256_sub_ps(vx, c.front_x), zero)),
             _mm256_castps_si256(fm),
         );
         let rkey = _mm256_blendv_epi8(
             c.all_ones,
-            _mm256_castps_si256(_mm256_sub_ps(c.rear_x, vx)),
+            _mm256_castps_si256(_mm256_add_ps(_mm256_sub_ps(c.rear_x, vx), zero)),
             _mm256_castps_si256(rm),
         );
         fmin = _mm256_min_epu32(fmin, fkey);
