@@ -467,20 +467,30 @@ fn inference(
         let (mut h_ort, mut h_nat, mut h_daemon) = (ns_histogram(), ns_histogram(), ns_histogram());
         let warm = reps / 10 + 1;
         for i in 0..reps + warm {
-            let t = Instant::now();
-            ort_run.run(&mut o_ort)?;
-            let a = t.elapsed().as_nanos() as i64;
-            let t = Instant::now();
-            native.forward(black_box(&input), batch, &mut o_nat);
-            black_box(&o_nat);
-            let b = t.elapsed().as_nanos() as i64;
-            let d = if batch == 1 {
-                let t = Instant::now();
-                model.predict(black_box(features), &mut out_daemon)?;
-                t.elapsed().as_nanos() as i64
-            } else {
-                0
-            };
+            // The three calls take turns at going first, so none of them always finds the
+            // caches as another one (ORT's code) left them.
+            let (mut a, mut b, mut d) = (0i64, 0i64, 0i64);
+            for k in 0..3 {
+                match (i + k) % 3 {
+                    0 => {
+                        let t = Instant::now();
+                        ort_run.run(&mut o_ort)?;
+                        a = t.elapsed().as_nanos() as i64;
+                    }
+                    1 => {
+                        let t = Instant::now();
+                        native.forward(black_box(&input), batch, &mut o_nat);
+                        black_box(&o_nat);
+                        b = t.elapsed().as_nanos() as i64;
+                    }
+                    _ if batch == 1 => {
+                        let t = Instant::now();
+                        model.predict(black_box(features), &mut out_daemon)?;
+                        d = t.elapsed().as_nanos() as i64;
+                    }
+                    _ => {}
+                }
+            }
             if i >= warm {
                 record(&mut h_ort, a);
                 record(&mut h_nat, b);
