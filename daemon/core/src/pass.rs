@@ -9,7 +9,7 @@
 //! The hot loop works on structure-of-arrays f32 input with branchless counting and
 //! masked minima keyed on the range bits (integer minima; ranges are ≥ +0, so their
 //! bit patterns order like the values). It exists twice: in plain Rust for
-//! auto-vectorisation (the baseline build) and with AVX2 intrinsics ([`avx2`], 8 points
+//! auto-vectorisation (the baseline build) and with AVX2 intrinsics (`pass/avx2.rs`, 8 points
 //! per step), dispatched at run time once per cloud. The loop keeps one corridor
 //! minimum per 128-point sub-block per side; corridor candidates are then collected by
 //! a scalar re-scan of at most [`CANDIDATES`] sub-blocks per side, those with the
@@ -318,12 +318,21 @@ impl Kernel {
     }
 }
 
-/// Box and non-finite counts of one cloud.
+/// Box and non-finite counts of one cloud (or of part of one).
 #[derive(Debug, Clone, Copy, Default)]
 struct CloudCounts {
     front: u32,
     rear: u32,
     bad: u32,
+}
+
+impl CloudCounts {
+    #[inline(always)]
+    fn add(&mut self, o: CloudCounts) {
+        self.front += o.front;
+        self.rear += o.rear;
+        self.bad += o.bad;
+    }
 }
 
 /// What the hot loop computes for one point: box hits, non-finite flag and the
@@ -368,11 +377,9 @@ fn classify_point(k: &Kernel, x: f32, y: f32, z: f32) -> PointHit {
 }
 
 /// Counts and corridor minima of one sub-block.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy)]
 struct BlockScan {
-    front: u32,
-    rear: u32,
-    bad: u32,
+    counts: CloudCounts,
     front_min: u32,
     rear_min: u32,
 }
@@ -394,39 +401,31 @@ fn scan_block_scalar<const STORE: bool>(
 ) -> BlockScan {
     let m = xs.len().min(ys.len()).min(zs.len());
     let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
-    let mut s = BlockScan {
-        front: 0,
-        rear: 0,
-        bad: 0,
-        front_min: u32::MAX,
-        rear_min: u32::MAX,
+    // Without `STORE` the key slices may be empty; they are then never indexed.
+    let (fk, rk) = if STORE {
+        (&mut front_keys[..m], &mut rear_keys[..m])
+    } else {
+        (&mut [][..], &mut [][..])
     };
     let (mut front, mut rear, mut bad) = (0u32, 0u32, 0u32);
     let (mut fmin, mut rmin) = (u32::MAX, u32::MAX);
-    if STORE {
-        let (fk, rk) = (&mut front_keys[..m], &mut rear_keys[..m]);
-        for i in 0..m {
-            let h = classify_point(k, xs[i], ys[i], zs[i]);
-            front += h.front;
-            rear += h.rear;
-            bad += h.bad;
-            fmin = fmin.min(h.front_key);
-            rmin = rmin.min(h.rear_key);
+    for i in 0..m {
+        let h = classify_point(k, xs[i], ys[i], zs[i]);
+        front += h.front;
+        rear += h.rear;
+        bad += h.bad;
+        fmin = fmin.min(h.front_key);
+        rmin = rmin.min(h.rear_key);
+        if STORE {
             fk[i] = h.front_key;
             rk[i] = h.rear_key;
         }
-    } else {
-        for i in 0..m {
-            let h = classify_point(k, xs[i], ys[i], zs[i]);
-            front += h.front;
-            rear += h.rear;
-            bad += h.bad;
-            fmin = fmin.min(h.front_key);
-            rmin = rmin.min(h.rear_key);
-        }
     }
-    (s.front, s.rear, s.bad, s.front_min, s.rear_min) = (front, rear, bad, fmin, rmin);
-    s
+    BlockScan {
+        counts: CloudCounts { front, rear, bad },
+        front_min: fmin,
+        rear_min: rmin,
+    }
 }
 
 /// The loop over a cloud's sub-blocks with a given block scanner: sums the counts, and
@@ -447,9 +446,7 @@ fn scan_blocks(
     let sub_blocks = xs.chunks(SUB).zip(ys.chunks(SUB)).zip(zs.chunks(SUB));
     for (sb, ((bx, by), bz)) in sub_blocks.enumerate() {
         let s = scan_block(bx, by, bz);
-        c.front += s.front;
-        c.rear += s.rear;
-        c.bad += s.bad;
+        c.add(s.counts);
         if s.front_min < front_limit {
             front_blocks.insert(s.front_min, sb * SUB);
         }
@@ -511,12 +508,7 @@ fn scan_small_baseline(
     zs: &[f32],
     keys: &mut SmallKeys,
 ) -> CloudCounts {
-    let s = scan_block_scalar::<true>(k, xs, ys, zs, &mut keys.front, &mut keys.rear);
-    CloudCounts {
-        front: s.front,
-        rear: s.rear,
-        bad: s.bad,
-    }
+    scan_block_scalar::<true>(k, xs, ys, zs, &mut keys.front, &mut keys.rear).counts
 }
 
 /// Runtime-dispatched scan of a cloud of at most [`SUB`] points (radar): the same

@@ -10,9 +10,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{
-    classify_point, scan_blocks, BlockList, BlockScan, CloudCounts, Kernel, SmallKeys, SUB,
-};
+use super::{classify_point, scan_blocks, BlockList, BlockScan, CloudCounts, Kernel, SmallKeys};
 
 /// The kernel's constants, each broadcast to 8 lanes.
 struct Consts {
@@ -120,7 +118,7 @@ impl Counts {
     }
 }
 
-/// One sub-block (at most [`SUB`] points): adds its counts to `n` and returns its
+/// One sub-block (at most [`super::SUB`] points): adds its counts to `n` and returns its
 /// corridor minima (front, rear). With `STORE` the corridor keys of every point are
 /// written to `front_keys` / `rear_keys` (at least as long as the block).
 #[allow(clippy::too_many_arguments)]
@@ -280,9 +278,7 @@ pub(super) unsafe fn scan_cloud(
         let (front_min, rear_min) =
             scan_block::<false>(&c, k, bx, by, bz, &mut n, &mut [], &mut []);
         BlockScan {
-            front: 0,
-            rear: 0,
-            bad: 0,
+            counts: CloudCounts::default(),
             front_min,
             rear_min,
         }
@@ -290,7 +286,7 @@ pub(super) unsafe fn scan_cloud(
     n.sum()
 }
 
-/// The small-cloud scan of [`super::scan_small`] on AVX2 (at most [`SUB`] points).
+/// The small-cloud scan of [`super::scan_small`] on AVX2 (at most [`super::SUB`] points).
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -303,17 +299,7 @@ pub(super) unsafe fn scan_small(
     keys: &mut SmallKeys,
 ) -> CloudCounts {
     let c = consts(k);
-    let len = xs.len().min(SUB);
     let mut n = Counts::new();
-    scan_block::<true>(
-        &c,
-        k,
-        &xs[..len],
-        &ys[..len.min(ys.len())],
-        &zs[..len.min(zs.len())],
-        &mut n,
-        &mut keys.front,
-        &mut keys.rear,
-    );
+    scan_block::<true>(&c, k, xs, ys, zs, &mut n, &mut keys.front, &mut keys.rear);
     n.sum()
 }
