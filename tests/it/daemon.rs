@@ -253,6 +253,9 @@ fn bad_config_models_and_library_exit_2_before_any_tick() {
     let p = dir.join("tau.toml");
     std::fs::write(&p, "[perception.zones]\ntau_s = -3.0\n").unwrap();
     expect_exit_2(&dir, &p, &[], &["tau.toml:2", "perception.zones.tau_s"]);
+    let p = dir.join("engine.toml");
+    std::fs::write(&p, "[models]\nengine = \"tensorrt\"\n").unwrap();
+    expect_exit_2(&dir, &p, &[], &["engine.toml:2", "engine", "native"]);
 
     // Models: all good first (replay of an empty log runs and writes an empty OUT).
     let good = cfg("good.toml", "");
@@ -419,6 +422,44 @@ fn replay_of_the_same_log_is_byte_identical() {
     assert_eq!(ran.len(), ticks.len() - 1);
     for (k, v) in by_tick.range(..(skip, String::new())) {
         assert_eq!(again.get(k), Some(v), "tick {k:?} before the skip differs");
+    }
+
+    // `engine = native`: its replays are byte-identical too, on the same ticks, and command
+    // what ONNX Runtime commands (the two engines' predictions differ by rounding only).
+    let mut c = Config::default();
+    c.models.front_card = cards[0].clone();
+    c.models.rear_card = cards[1].clone();
+    c.models.speed_card = cards[2].clone();
+    c.models.engine = gvf_safetyd::model::InferenceEngine::Native;
+    let native_config = dir.join("native.toml");
+    std::fs::write(&native_config, c.to_toml()).unwrap();
+    let (na, nb) = (dir.join("na.lcmlog"), dir.join("nb.lcmlog"));
+    replay(&input, &na, &native_config);
+    replay(&input, &nb, &native_config);
+    let bna = std::fs::read(&na).unwrap();
+    assert!(
+        bna == std::fs::read(&nb).unwrap(),
+        "two native replays differ"
+    );
+    let native = outputs_by_tick(&read_log(&na));
+    assert_eq!(
+        native.keys().collect::<Vec<_>>(),
+        by_tick.keys().collect::<Vec<_>>()
+    );
+    for ((k, ort), nat) in by_tick.iter().zip(native.values()) {
+        if k.1 == "ACC_COMMAND" {
+            let (o, n) = (
+                AccCommand::decode(ort).unwrap(),
+                AccCommand::decode(nat).unwrap(),
+            );
+            assert_eq!(o.mode, n.mode, "tick {}: mode", k.0);
+            assert!(
+                (o.target_speed_mps - n.target_speed_mps).abs() < 1e-3
+                    && (o.front_prediction - n.front_prediction).abs() < 1e-4,
+                "tick {}: ONNX Runtime {o:?} vs native {n:?}",
+                k.0
+            );
+        }
     }
 }
 

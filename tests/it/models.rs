@@ -184,21 +184,26 @@ fn onnx_runtime_matches_candle_at_batch_1_and_21() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The daemon's `GvfModel` (input and output tensors bound once with an `IoBinding`, run
-/// through `RunWithBinding`) on the shipped models: one call after another with different
-/// features, each equal to the training framework's forward pass, so the bound input is seen
-/// fresh by every run and the bound output is rewritten by it.
+/// The daemon's `GvfModel` on the shipped models, with either engine: ONNX Runtime (input and
+/// output tensors bound once with an `IoBinding`, run through `RunWithBinding`) and `native`
+/// (`gvf_core::mlp` on the file's weights): one call after another with different features,
+/// each equal to the training framework's forward pass, so the bound input is seen fresh by
+/// every run and the bound output is rewritten by it.
 #[test]
 fn daemon_model_runs_see_each_new_input() {
+    use gvf_safetyd::model::{GvfModel, InferenceEngine};
     let env = ort_env();
     let dir = workspace_root().join("models");
     let cards = cards_in(&dir).unwrap();
     assert_eq!(cards.len(), 3, "three shipped cards");
-    for card_path in cards {
-        let card = read_card(&card_path).unwrap();
+    for (card_path, engine) in cards
+        .iter()
+        .flat_map(|c| [InferenceEngine::Onnxruntime, InferenceEngine::Native].map(|e| (c, e)))
+    {
+        let card = read_card(card_path).unwrap();
         let schema = gvf_train::observe::schema_for(card.cumulant);
-        let mut model =
-            gvf_safetyd::model::GvfModel::load(&env, &card_path, card.cumulant, schema).unwrap();
+        let mut model = GvfModel::load(&env, card_path, card.cumulant, schema, engine).unwrap();
+        assert_eq!(model.engine(), engine);
         let net = load_onnx(&dir.join(&card.onnx_file)).unwrap();
         let f = schema.len();
         let x = inputs(20, f, 77);
@@ -209,7 +214,11 @@ fn daemon_model_runs_see_each_new_input() {
         for (row, expect) in x.chunks(f).zip(want.chunks(GAMMAS.len())) {
             let mut got = [0.0f32; GAMMAS.len()];
             model.predict(row, &mut got).unwrap();
-            assert_close(&format!("{} GvfModel", card_path.display()), expect, &got);
+            assert_close(
+                &format!("{} GvfModel ({engine:?})", card_path.display()),
+                expect,
+                &got,
+            );
             // Where the forward pass moves (a saturated model gives 1.0 within rounding for many
             // random rows), the bound output must move with it.
             let moved = previous_expect.is_empty()
@@ -230,6 +239,63 @@ fn daemon_model_runs_see_each_new_input() {
             card_path.display()
         );
     }
+}
+
+/// `engine = native` refuses, at load and naming the file, a graph ONNX Runtime runs but the
+/// native forward pass does not implement (here a LeakyRelu hidden activation); the same file
+/// loads with the ONNX Runtime engine.
+#[test]
+fn native_engine_refuses_a_graph_it_cannot_run() {
+    use gvf_safetyd::model::{GvfModel, InferenceEngine};
+    use onnx_protobuf::{Message, ModelProto};
+    let dir = temp_dir("native_refuses");
+    let schema = &gvf_core::SPEED_SCHEMA;
+    let net = GvfNet::new_seeded(
+        MlpSpec {
+            inputs: schema.len(),
+            hidden: vec![8],
+            outputs: 3,
+        },
+        5,
+    )
+    .unwrap();
+    let inputs = gvf_train::card::CardInputs::hand_set(Cumulant::Speed, "native refusal test");
+    let card_path =
+        gvf_train::card::export_layers(&dir, "leaky", &net.weights().unwrap(), &inputs).unwrap();
+    let onnx = dir.join("leaky.onnx");
+    let mut model = ModelProto::parse_from_bytes(&std::fs::read(&onnx).unwrap()).unwrap();
+    let graph = model.graph.as_mut().unwrap();
+    let relu = graph.node.iter_mut().find(|n| n.op_type == "Relu").unwrap();
+    relu.op_type = "LeakyRelu".into();
+    let bytes = model.write_to_bytes().unwrap();
+    std::fs::write(&onnx, &bytes).unwrap();
+    let mut card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&card_path).unwrap()).unwrap();
+    card["onnx_sha256"] = gvf_safetyd::model::sha256_hex(&bytes).into();
+    std::fs::write(&card_path, card.to_string()).unwrap();
+    let env = ort_env();
+    GvfModel::load(
+        &env,
+        &card_path,
+        Cumulant::Speed,
+        schema,
+        InferenceEngine::Onnxruntime,
+    )
+    .expect("ONNX Runtime runs LeakyRelu");
+    let e = GvfModel::load(
+        &env,
+        &card_path,
+        Cumulant::Speed,
+        schema,
+        InferenceEngine::Native,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("leaky.onnx") && e.contains("native engine") && e.contains("LeakyRelu"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -9,8 +9,8 @@
 //! [`perception::Perception`]; [`features::FeatureBuilder`] turns that into the
 //! normalised GVF inputs of the versioned [`features::FeatureSchema`]s.
 //! [`rss`] gives RSS distances, [`policy`] the target/behaviour policies,
-//! [`cumulant`] the discounts and cumulant constants and [`model_card`] the
-//! model-card types.
+//! [`cumulant`] the discounts and cumulant constants, [`model_card`] the
+//! model-card types and [`mlp`] the GVF network's forward pass on its ONNX weights.
 
 pub mod baselines;
 pub mod cloud;
@@ -18,6 +18,7 @@ pub mod control;
 pub mod cumulant;
 pub mod features;
 pub mod geometry;
+pub mod mlp;
 pub mod model_card;
 pub mod pass;
 pub mod perception;

@@ -11,6 +11,7 @@ use gvf_core::{PerceptionParams, SensorKind, GAMMAS};
 use serde::{Deserialize, Serialize};
 
 use crate::config_error::{locate_key, ConfigError};
+use crate::model::InferenceEngine;
 
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -122,6 +123,10 @@ pub struct ModelsConfig {
     pub speed_card: PathBuf,
     /// ONNX Runtime shared library; empty = `ORT_DYLIB_PATH`, then `.venv`, then the system.
     pub onnxruntime_library: PathBuf,
+    /// What runs the networks each tick: `onnxruntime` (a session per model), or `native`
+    /// (the same file's weights in plain Rust, checked against ONNX Runtime at start-up; no heap
+    /// allocation per tick).
+    pub engine: InferenceEngine,
 }
 
 /// `[controller]`
@@ -240,6 +245,7 @@ impl Default for ModelsConfig {
             rear_card: "models/rear_safety.card.json".into(),
             speed_card: "models/speed.card.json".into(),
             onnxruntime_library: PathBuf::new(),
+            engine: InferenceEngine::default(),
         }
     }
 }

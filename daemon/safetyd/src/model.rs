@@ -2,6 +2,13 @@
 //! sha256) and its ONNX Runtime session (one intra-op thread, sequential), with preallocated
 //! input and output buffers. One call predicts all horizons (`[1, F] → [1, H]`).
 //!
+//! Two engines run the network on the tick thread ([`InferenceEngine`]): the ONNX Runtime
+//! session (the default), or `gvf_core`'s forward pass on the weights read from the same
+//! verified ONNX file (`native`). A native model is checked at load against its ONNX Runtime
+//! session on probe inputs and refused if they differ by more than [`NATIVE_TOLERANCE`]; it then
+//! predicts without any heap allocation, which ONNX Runtime's executor cannot do (it makes ~25
+//! allocations inside every run).
+//!
 //! The input and output tensors are created once and bound to the session with an ORT
 //! `IoBinding`; a prediction writes the features into the bound input, runs the binding through
 //! the C API's `RunWithBinding` and reads the bound output in place. The `ort` crate's `run`
@@ -11,6 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use gvf_core::cumulant::NUM_HORIZONS;
+use gvf_core::mlp::{layers_from_onnx, Mlp};
 use gvf_core::model_card::{ModelCard, INPUT_NAME, OUTPUT_NAME};
 use gvf_core::{Cumulant, FeatureSchema};
 use ort::environment::Environment;
@@ -19,7 +27,25 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{IoBinding, NoSelectedOutputs, RunOptions, Session};
 use ort::value::Tensor;
 use ort::AsPointer;
+use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+
+/// Which code runs the GVF networks each tick (`[models] engine`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InferenceEngine {
+    /// The model's ONNX Runtime session.
+    #[default]
+    Onnxruntime,
+    /// `gvf_core::mlp` on the ONNX file's weights, checked against ONNX Runtime at load.
+    Native,
+}
+
+/// Largest |native − ONNX Runtime| accepted on the probe inputs at load (outputs are in [0, 1];
+/// the two sum the same products in different orders, a few 1e-7 apart).
+pub const NATIVE_TOLERANCE: f32 = 1e-5;
+/// Probe rows compared at load: zeros, then pseudo-random normalised features in [-4, 4].
+pub const NATIVE_PROBE_ROWS: usize = 64;
 
 /// A model that cannot be used (all of these stop the daemon with exit code 2 before any tick).
 #[derive(Debug, thiserror::Error)]
@@ -103,6 +129,8 @@ pub struct GvfModel {
     output_tensor: Tensor<f32>,
     input: Vec<f32>,
     output: [f32; NUM_HORIZONS],
+    /// The forward pass that predicts instead of the session (`engine = native`).
+    native: Option<Mlp>,
 }
 
 impl std::fmt::Debug for GvfModel {
@@ -110,6 +138,7 @@ impl std::fmt::Debug for GvfModel {
         f.debug_struct("GvfModel")
             .field("cumulant", &self.card.cumulant)
             .field("onnx", &self.onnx_path)
+            .field("native", &self.native.is_some())
             .finish()
     }
 }
@@ -195,11 +224,14 @@ pub fn load_card(
 impl GvfModel {
     /// Load the card at `card_path`, verify it and its ONNX file (named by the card, relative to
     /// the card), and create the session. A test prediction on zeros checks the output shape.
+    /// With `engine = Native` the file's weights are also read into a forward pass, which must
+    /// agree with the session on [`NATIVE_PROBE_ROWS`] probe inputs and then predicts.
     pub fn load(
         env: &Environment,
         card_path: &Path,
         cumulant: Cumulant,
         schema: &FeatureSchema,
+        engine: InferenceEngine,
     ) -> Result<Self, ModelError> {
         let card = load_card(card_path, cumulant, schema)?;
         let onnx_name = Path::new(&card.onnx_file);
@@ -275,11 +307,25 @@ impl GvfModel {
             output_tensor,
             input: vec![0.0; schema.len()],
             output: [0.0; NUM_HORIZONS],
+            native: None,
         };
         model
             .run()
             .map_err(|e| onnx_err(format!("test prediction on zeros failed: {e}")))?;
+        if engine == InferenceEngine::Native {
+            let mlp = native_checked(&mut model, &bytes).map_err(onnx_err)?;
+            model.native = Some(mlp);
+        }
         Ok(model)
+    }
+
+    /// The engine that predicts.
+    pub fn engine(&self) -> InferenceEngine {
+        if self.native.is_some() {
+            InferenceEngine::Native
+        } else {
+            InferenceEngine::Onnxruntime
+        }
     }
 
     /// The card.
@@ -339,18 +385,64 @@ impl GvfModel {
                 self.input.len()
             )));
         }
-        self.input.copy_from_slice(features);
-        if let Err(e) = self.run() {
-            *out = [f32::NAN; NUM_HORIZONS];
-            return Err(e);
+        if let Some(mlp) = self.native.as_mut() {
+            mlp.forward(features, 1, out);
+        } else {
+            self.input.copy_from_slice(features);
+            if let Err(e) = self.run() {
+                *out = [f32::NAN; NUM_HORIZONS];
+                return Err(e);
+            }
+            *out = self.output;
         }
-        *out = self.output;
         if out.iter().all(|v| v.is_finite()) {
             Ok(())
         } else {
             Err(PredictError::NonFinite)
         }
     }
+}
+
+/// The forward pass on `onnx_bytes`' weights, if it has the model's shape and agrees with the
+/// model's session on the probe rows.
+fn native_checked(model: &mut GvfModel, onnx_bytes: &[u8]) -> Result<Mlp, String> {
+    let layers = layers_from_onnx(onnx_bytes).map_err(|e| format!("native engine: {e}"))?;
+    let mut mlp = Mlp::new(layers).map_err(|e| format!("native engine: {e}"))?;
+    let f = model.input.len();
+    if mlp.inputs() != f || mlp.outputs() != NUM_HORIZONS {
+        return Err(format!(
+            "native engine: network is [{}] -> [{}], the model takes [{f}] -> [{NUM_HORIZONS}]",
+            mlp.inputs(),
+            mlp.outputs()
+        ));
+    }
+    // A fixed linear congruential sequence: the same probes on every start.
+    let mut state: u32 = 0x2545_f491;
+    let mut native = [0.0f32; NUM_HORIZONS];
+    for row in 0..NATIVE_PROBE_ROWS {
+        for v in model.input.iter_mut() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *v = if row == 0 {
+                0.0
+            } else {
+                (state >> 8) as f32 / (1u32 << 24) as f32 * 8.0 - 4.0
+            };
+        }
+        model
+            .run()
+            .map_err(|e| format!("native engine check: {e}"))?;
+        mlp.forward(&model.input, 1, &mut native);
+        for (h, (n, o)) in native.iter().zip(&model.output).enumerate() {
+            let diff = (n - o).abs();
+            if diff.is_nan() || diff > NATIVE_TOLERANCE {
+                return Err(format!(
+                    "native engine: probe row {row}, output {h}: native {n} vs ONNX Runtime {o} \
+                     (|diff| {diff:.2e} > {NATIVE_TOLERANCE:.0e})"
+                ));
+            }
+        }
+    }
+    Ok(mlp)
 }
 
 #[cfg(test)]

@@ -52,8 +52,8 @@ impl Models {
     /// Load and verify the configured models (exit code 2 on error, before any tick).
     pub fn load(env: &ort::environment::Environment, config: &Config) -> Result<Self, ModelError> {
         let m = &config.models;
-        let front = GvfModel::load(env, &m.front_card, Cumulant::Front, &FRONT_SCHEMA)?;
-        let rear = GvfModel::load(env, &m.rear_card, Cumulant::Rear, &REAR_SCHEMA)?;
+        let front = GvfModel::load(env, &m.front_card, Cumulant::Front, &FRONT_SCHEMA, m.engine)?;
+        let rear = GvfModel::load(env, &m.rear_card, Cumulant::Rear, &REAR_SCHEMA, m.engine)?;
         let speed = if m.speed_card.as_os_str().is_empty() {
             None
         } else {
@@ -62,6 +62,7 @@ impl Models {
                 &m.speed_card,
                 Cumulant::Speed,
                 &SPEED_SCHEMA,
+                m.engine,
             )?)
         };
         Ok(Self { front, rear, speed })

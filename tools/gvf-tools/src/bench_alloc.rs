@@ -6,7 +6,8 @@
 //! on. It is its own binary so that no other command runs on the interposed allocator.
 //! `gvf-tools bench alloc` starts it and reads its JSON line.
 //!
-//! Per log (radar-only, LIDAR): the daemon's `Pipeline` on the shipped (or stand-in) models is
+//! Per inference engine (`onnxruntime`, `native`) and log (radar-only, LIDAR): the daemon's
+//! `Pipeline` on the shipped (or stand-in) models is
 //! driven from log time as replay drives it; inputs are decoded outside the counted window
 //! (that is the receive thread's work); 100 warm-up ticks, then every `Pipeline::tick` is
 //! counted. Sinks: a discarding sink (the pipeline alone), and inside a private namespace the
@@ -29,7 +30,7 @@ use anyhow::{Context, Result};
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::Cumulant;
 use gvf_safetyd::input::{InputCounters, InputDecoder};
-use gvf_safetyd::model::GvfModel;
+use gvf_safetyd::model::{GvfModel, InferenceEngine};
 use gvf_safetyd::pipeline::{Models, Pipeline, TickContext};
 use gvf_safetyd::sink::OutputSink;
 use gvf_safetyd::telemetry::Telemetry;
@@ -201,6 +202,8 @@ impl OutputSink for NullSink {
 /// Per-tick allocation counts of one (log, sink) case.
 #[derive(Debug, Clone, Serialize)]
 struct Case {
+    /// `[models] engine`: `onnxruntime` or `native`.
+    engine: String,
     log: String,
     sink: String,
     ticks: u64,
@@ -240,6 +243,7 @@ struct Report {
 fn run_case(
     env: &ort::environment::Environment,
     models: &bench_common::ModelSet,
+    engine: InferenceEngine,
     label: &str,
     log: &PathBuf,
     lidar: bool,
@@ -248,7 +252,8 @@ fn run_case(
     ticks: u64,
 ) -> Result<Case> {
     const WARM: u64 = 100;
-    let config = bench_common::daemon_config(models, 20.0, lidar);
+    let mut config = bench_common::daemon_config(models, 20.0, lidar);
+    config.models.engine = engine;
     let mut pipeline = Pipeline::new(&config, Models::load(env, &config)?)?;
     let decoder = InputDecoder::new(&config, std::sync::Arc::new(InputCounters::default()));
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
@@ -293,6 +298,7 @@ fn run_case(
     }
     let nf = n.max(1) as f64;
     Ok(Case {
+        engine: engine_name(engine).into(),
         log: label.into(),
         sink: sink_name.into(),
         ticks: n,
@@ -306,6 +312,13 @@ fn run_case(
         rust_allocs_per_tick_mean: rust_total as f64 / nf,
         rust_allocs_per_tick_max: rust_max,
     })
+}
+
+fn engine_name(engine: InferenceEngine) -> &'static str {
+    match engine {
+        InferenceEngine::Onnxruntime => "onnxruntime",
+        InferenceEngine::Native => "native",
+    }
 }
 
 fn part(name: &str, calls: u64, mut f: impl FnMut()) -> Part {
@@ -340,52 +353,53 @@ fn main() -> Result<()> {
     let (env, _) = bench_common::init_ort()?;
     let (radar, lidar) = (PathBuf::from(radar), PathBuf::from(lidar));
     let mut cases = Vec::new();
-    for (label, log, is_lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
-        cases.push(run_case(
-            &env,
-            &models,
-            label,
-            log,
-            is_lidar,
-            &mut NullSink,
-            "discard",
-            ticks,
-        )?);
+    let on_private_bus = {
         let url = std::env::var("LCM_DEFAULT_URL").unwrap_or_default();
-        if url.starts_with("udpm://")
+        url.starts_with("udpm://")
             && url.contains("ttl=0")
             && std::env::var("GVF_NETNS_INSIDE").is_ok_and(|v| v == "1")
-        {
-            let mut sink = gvf_safetyd::bus::LcmSink::new()?;
-            cases.push(run_case(
-                &env,
-                &models,
-                label,
-                log,
-                is_lidar,
-                &mut sink,
-                "LcmSink udpm",
-                ticks,
-            )?);
+    };
+    for engine in [InferenceEngine::Onnxruntime, InferenceEngine::Native] {
+        for (label, log, lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
+            let case = |sink: &mut dyn OutputSink, sink_name: &str| {
+                run_case(
+                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks,
+                )
+            };
+            cases.push(case(&mut NullSink, "discard")?);
+            if on_private_bus {
+                cases.push(case(
+                    &mut gvf_safetyd::bus::LcmSink::new()?,
+                    "LcmSink udpm",
+                )?);
+            }
         }
     }
     // Components alone.
     let mut parts = Vec::new();
-    let mut model = GvfModel::load(
-        &env,
-        &models.cards[0],
-        Cumulant::Front,
-        &gvf_core::features::FRONT_SCHEMA,
-    )?;
-    let input = vec![0.1f32; model.num_features()];
-    let mut out = [0f32; NUM_HORIZONS];
-    parts.push(part(
-        "GvfModel::predict (ONNX Runtime run, batch 1)",
-        1000,
-        || {
+    for (engine, name) in [
+        (
+            InferenceEngine::Onnxruntime,
+            "GvfModel::predict (ONNX Runtime run, batch 1)",
+        ),
+        (
+            InferenceEngine::Native,
+            "GvfModel::predict (native engine, batch 1)",
+        ),
+    ] {
+        let mut model = GvfModel::load(
+            &env,
+            &models.cards[0],
+            Cumulant::Front,
+            &gvf_core::features::FRONT_SCHEMA,
+            engine,
+        )?;
+        let input = vec![0.1f32; model.num_features()];
+        let mut out = [0f32; NUM_HORIZONS];
+        parts.push(part(name, 1000, || {
             let _ = model.predict(&input, &mut out);
-        },
-    ));
+        }));
+    }
     let acc = msg_types::AccCommand::default();
     let mut buf = Vec::with_capacity(256);
     parts.push(part(
@@ -405,8 +419,8 @@ fn main() -> Result<()> {
     };
     for c in &report.cases {
         eprintln!(
-            "alloc {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
-            c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
+            "alloc {} / {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
+            c.engine, c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
             c.rust_allocs_per_tick_mean, c.rust_allocs_per_tick_max, c.frees_per_tick_mean, c.bytes_per_tick_mean
         );
     }

@@ -7,8 +7,8 @@
 //! - features (gvf_core `FeatureBuilder`);
 //! - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is
 //!   the batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a
-//!   native forward pass of the same weights (plain Rust loops over the layers read back from
-//!   the ONNX file by `gvf_train`);
+//!   native forward pass of the same weights (`gvf_core::mlp::Mlp`, plain Rust loops over the
+//!   layers read back from the ONNX file; the daemon's `native` engine runs the same code);
 //! - controller (rule, Alg. 3), supervisor and rear alert.
 //!
 //! Sub-µs stages are timed in batches of calls (the clock costs ~20 ns); per-call values are
@@ -27,9 +27,8 @@ use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::features::{EgoInput, FeatureBuilder, Features};
 use gvf_core::pass::PointPass;
 use gvf_core::{CloudView, Cumulant, Perception, PerceptionPipeline, SensorKind};
-use gvf_safetyd::model::GvfModel;
+use gvf_safetyd::model::{GvfModel, InferenceEngine};
 use gvf_safetyd::Config;
-use gvf_train::net::LayerWeights;
 use hdrhistogram::Histogram;
 use msg_types::log::{LogEvent, LogReader};
 use msg_types::{LcmMessage, PointCloud};
@@ -370,56 +369,6 @@ impl OrtRunner {
     }
 }
 
-/// The native forward pass: Gemm(transB=1) + ReLU per hidden layer, Gemm + sigmoid head.
-pub struct NativeMlp {
-    layers: Vec<LayerWeights>,
-    a: Vec<f32>,
-    b: Vec<f32>,
-}
-
-impl NativeMlp {
-    /// From the layers read back from the ONNX file.
-    pub fn new(layers: Vec<LayerWeights>) -> Self {
-        let w = layers
-            .iter()
-            .map(|l| l.out_dim.max(l.in_dim))
-            .max()
-            .unwrap_or(1);
-        Self {
-            layers,
-            a: vec![0.0; w],
-            b: vec![0.0; w],
-        }
-    }
-
-    /// Forward `rows` (each `in_dim` of the first layer) into `out` (`rows × H`).
-    pub fn forward(&mut self, input: &[f32], rows: usize, out: &mut [f32]) {
-        let f = self.layers[0].in_dim;
-        let last = self.layers.len() - 1;
-        for r in 0..rows {
-            self.a[..f].copy_from_slice(&input[r * f..(r + 1) * f]);
-            for (k, l) in self.layers.iter().enumerate() {
-                let (x, y) = (&self.a[..l.in_dim], &mut self.b[..l.out_dim]);
-                for (o, yo) in y.iter_mut().enumerate() {
-                    let w = &l.weight[o * l.in_dim..(o + 1) * l.in_dim];
-                    let mut s = l.bias[o];
-                    for (wi, xi) in w.iter().zip(x) {
-                        s += wi * xi;
-                    }
-                    *yo = if k == last {
-                        1.0 / (1.0 + (-s).exp())
-                    } else {
-                        s.max(0.0)
-                    };
-                }
-                std::mem::swap(&mut self.a, &mut self.b);
-            }
-            let h = self.layers[last].out_dim;
-            out[r * h..(r + 1) * h].copy_from_slice(&self.a[..h]);
-        }
-    }
-}
-
 fn stage(stages: &mut Vec<StageResult>, name: &str, h: &Histogram<u64>) {
     stages.push(StageResult {
         name: name.into(),
@@ -444,12 +393,13 @@ fn inference(
         card,
         Cumulant::Front,
         &gvf_core::features::FRONT_SCHEMA,
+        InferenceEngine::Onnxruntime,
     )?;
     let bytes = std::fs::read(model.onnx_path())?;
-    let layers = gvf_train::onnx_import::layers_from_bytes(&bytes)?;
+    let layers = gvf_core::mlp::layers_from_onnx(&bytes)?;
     let shapes = layers.iter().map(|l| (l.in_dim, l.out_dim)).collect();
     let f = features.len();
-    let mut native = NativeMlp::new(layers);
+    let mut native = gvf_core::mlp::Mlp::new(layers)?;
     let mut out_daemon = [0f32; NUM_HORIZONS];
     for batch in [1usize, 21] {
         let mut ort_run = OrtRunner::new(env, &bytes, batch, f)?;

@@ -621,12 +621,14 @@ pub fn report(out_dir: &Path) -> Result<()> {
             s(r, &["counter_self_check_rust_allocs"]),
             s(r, &["models"])
         );
-        let _ = writeln!(d, "| log | sink | ticks | allocations/tick (mean) | max | ticks with any | of them Rust (mean) | Rust max | frees/tick | bytes/tick |\n|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(d, "| engine | log | sink | ticks | allocations/tick (mean) | max | ticks with any | of them Rust (mean) | Rust max | frees/tick | bytes/tick |\n|---|---|---|---|---|---|---|---|---|---|---|");
         for c in r["cases"].as_array().into_iter().flatten() {
             let mean = f(c, &["allocs_per_tick_mean"]).unwrap_or(f64::NAN);
             // Absent from results written before the Rust counter existed: no verdict.
             let rust = f(c, &["rust_allocs_per_tick_mean"]);
-            let case = format!("{} / {}", s(c, &["log"]), s(c, &["sink"]));
+            // Results written before the engine choice existed ran ONNX Runtime.
+            let engine = c["engine"].as_str().unwrap_or("onnxruntime");
+            let case = format!("{engine} engine, {} / {}", s(c, &["log"]), s(c, &["sink"]));
             row(
                 &mut t,
                 format!("heap allocations per tick, {case}"),
@@ -647,7 +649,7 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let rust = rust.unwrap_or(f64::NAN);
             let _ = writeln!(
                 d,
-                "| {} | {} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",
+                "| {engine} | {} | {} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",
                 s(c, &["log"]),
                 s(c, &["sink"]),
                 s(c, &["ticks"]),

@@ -37,18 +37,8 @@ impl MlpSpec {
     }
 }
 
-/// One affine layer's parameters as plain numbers: `weight` is row-major `[out, in]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LayerWeights {
-    /// Input width.
-    pub in_dim: usize,
-    /// Output width.
-    pub out_dim: usize,
-    /// Row-major `[out_dim, in_dim]` (as `Gemm` with `transB = 1` expects).
-    pub weight: Vec<f32>,
-    /// `[out_dim]`.
-    pub bias: Vec<f32>,
-}
+/// One affine layer's parameters as plain numbers (shared with the daemon's forward pass).
+pub use gvf_core::mlp::LayerWeights;
 
 /// The trainable network (candle variables on the CPU).
 pub struct GvfNet {

@@ -1,118 +1,16 @@
 //! Reads back an ONNX MLP written by [`crate::onnx_export`] (Gemm(transB=1)/Relu/.../Sigmoid)
-//! into a candle [`GvfNet`], so that evaluation and tests run exactly the shipped weights.
+//! into a candle [`GvfNet`], so that evaluation and tests run exactly the shipped weights. The
+//! graph reader itself is `gvf_core::mlp::layers_from_onnx`.
 
-use std::collections::HashMap;
 use std::path::Path;
-
-use onnx_protobuf::{Message, ModelProto, TensorProto};
 
 use crate::error::{Result, TrainError};
 use crate::net::{GvfNet, LayerWeights};
-use crate::onnx_export::{INPUT_NAME, OUTPUT_NAME};
 
-fn floats(t: &TensorProto) -> Result<Vec<f32>> {
-    if !t.float_data.is_empty() {
-        return Ok(t.float_data.clone());
-    }
-    if !t.raw_data.len().is_multiple_of(4) {
-        return Err(TrainError::UnsupportedModel(format!(
-            "initializer {} has {} raw bytes",
-            t.name,
-            t.raw_data.len()
-        )));
-    }
-    Ok(t.raw_data
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect())
-}
-
-/// Parse ONNX bytes into layer weights (input to output).
+/// Parse ONNX bytes into layer weights (input to output), with `gvf_core`'s reader (the one the
+/// daemon's native engine uses).
 pub fn layers_from_bytes(bytes: &[u8]) -> Result<Vec<LayerWeights>> {
-    let model = ModelProto::parse_from_bytes(bytes)?;
-    let graph = model
-        .graph
-        .as_ref()
-        .ok_or_else(|| TrainError::UnsupportedModel("no graph".into()))?;
-    let inits: HashMap<&str, &TensorProto> = graph
-        .initializer
-        .iter()
-        .map(|t| (t.name.as_str(), t))
-        .collect();
-    let mut layers = Vec::new();
-    let mut current = INPUT_NAME.to_string();
-    let mut nodes = graph.node.iter();
-    loop {
-        let Some(gemm) = nodes.next() else {
-            return Err(TrainError::UnsupportedModel(
-                "graph ends before a Sigmoid".into(),
-            ));
-        };
-        let trans_b = gemm
-            .attribute
-            .iter()
-            .find(|a| a.name == "transB")
-            .map(|a| a.i);
-        if gemm.op_type != "Gemm" || gemm.input.len() != 3 || gemm.input[0] != current {
-            return Err(TrainError::UnsupportedModel(format!(
-                "expected Gemm on {current}, found {} on {:?}",
-                gemm.op_type, gemm.input
-            )));
-        }
-        if trans_b != Some(1)
-            || gemm
-                .attribute
-                .iter()
-                .any(|a| a.name == "transA" && a.i != 0)
-        {
-            return Err(TrainError::UnsupportedModel(
-                "Gemm must have transB = 1, transA = 0".into(),
-            ));
-        }
-        let w = inits
-            .get(gemm.input[1].as_str())
-            .ok_or_else(|| TrainError::UnsupportedModel(format!("no {}", gemm.input[1])))?;
-        let b = inits
-            .get(gemm.input[2].as_str())
-            .ok_or_else(|| TrainError::UnsupportedModel(format!("no {}", gemm.input[2])))?;
-        if w.dims.len() != 2 {
-            return Err(TrainError::UnsupportedModel(format!(
-                "{} has dims {:?}",
-                w.name, w.dims
-            )));
-        }
-        layers.push(LayerWeights {
-            out_dim: w.dims[0] as usize,
-            in_dim: w.dims[1] as usize,
-            weight: floats(w)?,
-            bias: floats(b)?,
-        });
-        let act = nodes
-            .next()
-            .ok_or_else(|| TrainError::UnsupportedModel("Gemm without activation".into()))?;
-        if act.input.len() != 1 || act.input[0] != gemm.output[0] {
-            return Err(TrainError::UnsupportedModel(format!(
-                "{} does not follow its Gemm",
-                act.op_type
-            )));
-        }
-        current = act.output[0].clone();
-        match act.op_type.as_str() {
-            "Relu" => continue,
-            "Sigmoid" if current == OUTPUT_NAME => break,
-            other => {
-                return Err(TrainError::UnsupportedModel(format!(
-                    "unexpected {other} producing {current}"
-                )))
-            }
-        }
-    }
-    if nodes.next().is_some() {
-        return Err(TrainError::UnsupportedModel(
-            "nodes after the Sigmoid".into(),
-        ));
-    }
-    Ok(layers)
+    gvf_core::mlp::layers_from_onnx(bytes).map_err(|e| TrainError::UnsupportedModel(e.to_string()))
 }
 
 /// Load an ONNX file into a candle network.
@@ -126,6 +24,7 @@ mod tests {
     use super::*;
     use crate::net::MlpSpec;
     use crate::onnx_export::to_onnx_bytes;
+    use onnx_protobuf::{Message, ModelProto};
 
     #[test]
     fn export_then_import_gives_identical_weights_and_outputs() {
@@ -149,6 +48,13 @@ mod tests {
         assert_eq!(graph.output[0].name, "predictions");
         let ops: Vec<&str> = graph.node.iter().map(|n| n.op_type.as_str()).collect();
         assert_eq!(ops, ["Gemm", "Relu", "Gemm", "Relu", "Gemm", "Sigmoid"]);
+        // The daemon's native forward pass on the same file agrees with candle.
+        let mut mlp = gvf_core::mlp::Mlp::new(layers).unwrap();
+        let mut native = [0.0f32; 6];
+        mlp.forward(&x, 2, &mut native);
+        for (n, c) in native.iter().zip(net.predict(&x).unwrap()) {
+            assert!((n - c).abs() < 1e-5, "native {n} vs candle {c}");
+        }
     }
 
     #[test]
