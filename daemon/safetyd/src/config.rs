@@ -159,7 +159,9 @@ pub struct RearAlertConfig {
     pub danger_below: f32,
     /// Margin above a threshold to lower the level.
     pub hysteresis: f32,
-    /// Minimum hold time of a raised level, ms.
+    /// Minimum hold time of a raised level, ms. 3 s keeps a caution up while a rear car that
+    /// stopped close behind stands and then starts again (its zone shrinks to d_min and grows
+    /// back); with 1 s the alert dropped in between and rose again too late for the re-entry.
     pub min_hold_ms: f64,
     /// A level is raised only after the prediction asked for it on consecutive ticks spanning
     /// this long, ms (0 = at once; 50 = two ticks at 20 Hz).
@@ -271,7 +273,7 @@ impl Default for RearAlertConfig {
             caution_below: 0.6,
             danger_below: 0.3,
             hysteresis: 0.1,
-            min_hold_ms: 1000.0,
+            min_hold_ms: 3000.0,
             raise_after_ms: 50.0,
             gamma: GAMMAS[GAMMAS.len() - 1],
         }

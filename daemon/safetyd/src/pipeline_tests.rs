@@ -398,12 +398,14 @@ fn rear_alert_raises_caution_then_danger_and_holds() {
         matches!((first_caution, first_danger), (Some(c), Some(d)) if c < d),
         "{levels:?}"
     );
-    // The rear vehicle drops back far at once: danger is held for min_hold (1 s = 20 ticks).
+    // The rear vehicle drops back far at once: danger is held for min_hold (3 s = 60 ticks).
+    let hold_ticks = (Config::default().rear_alert.min_hold_ms / 50.0).round() as usize;
+    assert_eq!(hold_ticks, 60);
     let far_again = World {
         rear_gap_m: Some(140.0),
         ..World::default()
     };
-    for k in 0..19 {
+    for k in 0..hold_ticks - 1 {
         let o = rig.tick(far_again);
         assert_eq!(
             o.alert.level,
@@ -412,7 +414,7 @@ fn rear_alert_raises_caution_then_danger_and_holds() {
         );
     }
     let mut released = None;
-    for k in 0..60 {
+    for k in 0..hold_ticks + 10 {
         if rig.tick(far_again).alert.level == RearAlert::LEVEL_NONE {
             released = Some(k);
             break;
