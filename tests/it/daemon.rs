@@ -447,18 +447,35 @@ fn replay_of_the_same_log_is_byte_identical() {
         by_tick.keys().collect::<Vec<_>>()
     );
     for ((k, ort), nat) in by_tick.iter().zip(native.values()) {
-        if k.1 == "ACC_COMMAND" {
-            let (o, n) = (
-                AccCommand::decode(ort).unwrap(),
-                AccCommand::decode(nat).unwrap(),
-            );
-            assert_eq!(o.mode, n.mode, "tick {}: mode", k.0);
-            assert!(
-                (o.target_speed_mps - n.target_speed_mps).abs() < 1e-3
-                    && (o.front_prediction - n.front_prediction).abs() < 1e-4,
-                "tick {}: ONNX Runtime {o:?} vs native {n:?}",
-                k.0
-            );
+        match k.1.as_str() {
+            "ACC_COMMAND" => {
+                let (o, n) = (
+                    AccCommand::decode(ort).unwrap(),
+                    AccCommand::decode(nat).unwrap(),
+                );
+                assert_eq!(o.mode, n.mode, "tick {}: mode", k.0);
+                assert!(
+                    (o.target_speed_mps - n.target_speed_mps).abs() < 1e-3
+                        && (o.front_prediction - n.front_prediction).abs() < 1e-4,
+                    "tick {}: ONNX Runtime {o:?} vs native {n:?}",
+                    k.0
+                );
+            }
+            "REAR_ALERT" => {
+                let (o, n) = (
+                    msg_types::RearAlert::decode(ort).unwrap(),
+                    msg_types::RearAlert::decode(nat).unwrap(),
+                );
+                assert_eq!(o.level, n.level, "tick {}: rear alert level", k.0);
+            }
+            "SAFETY_STATE" => {
+                let (o, n) = (
+                    msg_types::SafetyState::decode(ort).unwrap(),
+                    msg_types::SafetyState::decode(nat).unwrap(),
+                );
+                assert_eq!(o.status_flags, n.status_flags, "tick {}: status", k.0);
+            }
+            other => panic!("unexpected output channel {other}"),
         }
     }
 }

@@ -1,7 +1,9 @@
 //! GVF models: the ONNX export passes `onnx.checker` (full check), ONNX Runtime (Rust `ort` and
 //! Python onnxruntime) reproduces candle's outputs within 1e-5 at batch 1 and 21, a tiny TD(0)
-//! run in the simulator lowers the error against Monte-Carlo returns, and the shipped cards'
-//! sha256 and schemas match the files in `models/`.
+//! run in the simulator lowers the error against Monte-Carlo returns, the shipped cards'
+//! sha256 and schemas match the files in `models/`, the daemon's `GvfModel` with either engine
+//! (ONNX Runtime, native) equals candle on the shipped models, and the native engine refuses a
+//! graph it does not implement.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

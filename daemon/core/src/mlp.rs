@@ -60,7 +60,8 @@ impl Mlp {
             if l.in_dim == 0 || l.out_dim == 0 {
                 return Err(unsupported(format!("layer {k} has a zero dimension")));
             }
-            if l.weight.len() != l.in_dim * l.out_dim || l.bias.len() != l.out_dim {
+            if l.in_dim.checked_mul(l.out_dim) != Some(l.weight.len()) || l.bias.len() != l.out_dim
+            {
                 return Err(unsupported(format!(
                     "layer {k}: {} weights and {} biases for [{}, {}]",
                     l.weight.len(),
@@ -125,7 +126,9 @@ impl Mlp {
                 {
                     let s = w.iter().zip(x).fold(bias, |s, (wi, xi)| s + wi * xi);
                     // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so the
-                    // caller sees a non-finite prediction instead of a made-up one.
+                    // caller sees a non-finite prediction instead of a made-up one. (The daemon's
+                    // features never hold NaN: normalisation maps non-finite values to 0. ONNX
+                    // Runtime's fused Gemm + Relu is not tested on NaN; this pass is.)
                     *yo = if k == last {
                         1.0 / (1.0 + (-s).exp())
                     } else if s < 0.0 {
@@ -141,10 +144,47 @@ impl Mlp {
     }
 }
 
+/// `TensorProto.DataType.FLOAT`.
+const ONNX_FLOAT: i32 = 1;
+
+/// An initializer's values: float32 only, from exactly one of `float_data` and `raw_data`, and
+/// as many as its dims say.
 fn floats(t: &TensorProto) -> Result<Vec<f32>, MlpError> {
-    if !t.float_data.is_empty() {
-        return Ok(t.float_data.clone());
+    if t.data_type != ONNX_FLOAT {
+        return Err(unsupported(format!(
+            "initializer {} has data type {}, not float",
+            t.name, t.data_type
+        )));
     }
+    let want = t
+        .dims
+        .iter()
+        .try_fold(1usize, |n, &d| {
+            usize::try_from(d).ok().and_then(|d| n.checked_mul(d))
+        })
+        .ok_or_else(|| unsupported(format!("initializer {} has dims {:?}", t.name, t.dims)))?;
+    let values = match (t.float_data.is_empty(), t.raw_data.is_empty()) {
+        (false, false) => {
+            return Err(unsupported(format!(
+                "initializer {} has both float_data and raw_data",
+                t.name
+            )))
+        }
+        (false, true) => t.float_data.clone(),
+        _ => raw_floats(t)?,
+    };
+    if values.len() != want {
+        return Err(unsupported(format!(
+            "initializer {} has {} values for dims {:?}",
+            t.name,
+            values.len(),
+            t.dims
+        )));
+    }
+    Ok(values)
+}
+
+fn raw_floats(t: &TensorProto) -> Result<Vec<f32>, MlpError> {
     if !t.raw_data.len().is_multiple_of(4) {
         return Err(unsupported(format!(
             "initializer {} has {} raw bytes",
@@ -208,6 +248,12 @@ pub fn layers_from_onnx(bytes: &[u8]) -> Result<Vec<LayerWeights>, MlpError> {
         let b = init(&gemm.input[2])?;
         if w.dims.len() != 2 || w.dims.iter().any(|&d| d <= 0) {
             return Err(unsupported(format!("{} has dims {:?}", w.name, w.dims)));
+        }
+        if b.dims != w.dims[..1] {
+            return Err(unsupported(format!(
+                "bias {} has dims {:?}, its weight {:?}",
+                b.name, b.dims, w.dims
+            )));
         }
         layers.push(LayerWeights {
             out_dim: w.dims[0] as usize,

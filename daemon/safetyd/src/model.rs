@@ -18,6 +18,7 @@
 use std::path::{Path, PathBuf};
 
 use gvf_core::cumulant::NUM_HORIZONS;
+use gvf_core::features::FEATURE_CLIP;
 use gvf_core::mlp::{layers_from_onnx, Mlp};
 use gvf_core::model_card::{ModelCard, INPUT_NAME, OUTPUT_NAME};
 use gvf_core::{Cumulant, FeatureSchema};
@@ -44,7 +45,8 @@ pub enum InferenceEngine {
 /// Largest |native − ONNX Runtime| accepted on the probe inputs at load (outputs are in [0, 1];
 /// the two sum the same products in different orders, a few 1e-7 apart).
 pub const NATIVE_TOLERANCE: f32 = 1e-5;
-/// Probe rows compared at load: zeros, then pseudo-random normalised features in [-4, 4].
+/// Probe rows compared at load: zeros, the corners of the features' clamp range, then
+/// pseudo-random normalised features within it.
 pub const NATIVE_PROBE_ROWS: usize = 64;
 
 /// A model that cannot be used (all of these stop the daemon with exit code 2 before any tick).
@@ -403,6 +405,50 @@ impl GvfModel {
     }
 }
 
+/// Probe row `row` of [`NATIVE_PROBE_ROWS`]: zeros, all +clip, all −clip, alternating ±clip,
+/// then a fixed linear congruential sequence in [−clip, clip] (clip = the features' own clamp),
+/// the same on every start.
+fn probe_row(row: usize, state: &mut u32, out: &mut [f32]) {
+    for (i, v) in out.iter_mut().enumerate() {
+        *state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        let u = (*state >> 8) as f32 / (1u32 << 24) as f32;
+        *v = match row {
+            0 => 0.0,
+            1 => FEATURE_CLIP,
+            2 => -FEATURE_CLIP,
+            3 if i % 2 == 0 => FEATURE_CLIP,
+            3 => -FEATURE_CLIP,
+            _ => (2.0 * u - 1.0) * FEATURE_CLIP,
+        };
+    }
+}
+
+/// Runs `mlp` and `reference` on every probe row (written into `input`) and fails on the
+/// first output that differs by more than [`NATIVE_TOLERANCE`].
+fn compare_on_probes<E: std::fmt::Display>(
+    mlp: &mut Mlp,
+    input: &mut [f32],
+    mut reference: impl FnMut(&[f32]) -> Result<[f32; NUM_HORIZONS], E>,
+) -> Result<(), String> {
+    let mut state: u32 = 0x2545_f491;
+    let mut native = [0.0f32; NUM_HORIZONS];
+    for row in 0..NATIVE_PROBE_ROWS {
+        probe_row(row, &mut state, input);
+        let want = reference(input).map_err(|e| format!("native engine check: {e}"))?;
+        mlp.forward(input, 1, &mut native);
+        for (h, (n, o)) in native.iter().zip(&want).enumerate() {
+            let diff = (n - o).abs();
+            if diff.is_nan() || diff > NATIVE_TOLERANCE {
+                return Err(format!(
+                    "native engine: probe row {row}, output {h}: native {n} vs ONNX Runtime {o} \
+                     (|diff| {diff:.2e} > {NATIVE_TOLERANCE:.0e})"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The forward pass on `onnx_bytes`' weights, if it has the model's shape and agrees with the
 /// model's session on the probe rows.
 fn native_checked(model: &mut GvfModel, onnx_bytes: &[u8]) -> Result<Mlp, String> {
@@ -416,38 +462,72 @@ fn native_checked(model: &mut GvfModel, onnx_bytes: &[u8]) -> Result<Mlp, String
             mlp.outputs()
         ));
     }
-    // A fixed linear congruential sequence: the same probes on every start.
-    let mut state: u32 = 0x2545_f491;
-    let mut native = [0.0f32; NUM_HORIZONS];
-    for row in 0..NATIVE_PROBE_ROWS {
-        for v in model.input.iter_mut() {
-            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            *v = if row == 0 {
-                0.0
-            } else {
-                (state >> 8) as f32 / (1u32 << 24) as f32 * 8.0 - 4.0
-            };
-        }
-        model
-            .run()
-            .map_err(|e| format!("native engine check: {e}"))?;
-        mlp.forward(&model.input, 1, &mut native);
-        for (h, (n, o)) in native.iter().zip(&model.output).enumerate() {
-            let diff = (n - o).abs();
-            if diff.is_nan() || diff > NATIVE_TOLERANCE {
-                return Err(format!(
-                    "native engine: probe row {row}, output {h}: native {n} vs ONNX Runtime {o} \
-                     (|diff| {diff:.2e} > {NATIVE_TOLERANCE:.0e})"
-                ));
-            }
-        }
-    }
+    let mut probe = vec![0.0f32; f];
+    compare_on_probes(&mut mlp, &mut probe, |x| {
+        model.input.copy_from_slice(x);
+        model.run().map(|()| model.output)
+    })?;
     Ok(mlp)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use gvf_core::mlp::LayerWeights;
+
+    /// `[2] -> [3]`: output h = sigmoid(x0 + h · x1).
+    fn tiny_mlp() -> Mlp {
+        Mlp::new(vec![LayerWeights {
+            in_dim: 2,
+            out_dim: 3,
+            weight: vec![1.0, 0.0, 1.0, 1.0, 1.0, 2.0],
+            bias: vec![0.0; 3],
+        }])
+        .unwrap()
+    }
+
+    fn sig(s: f32) -> f32 {
+        1.0 / (1.0 + (-s).exp())
+    }
+
+    #[test]
+    fn the_probe_check_passes_an_equal_reference_and_names_the_first_difference() {
+        let mut mlp = tiny_mlp();
+        let mut input = [0.0f32; 2];
+        let exact = |x: &[f32]| Ok::<_, String>([0.0, 1.0, 2.0].map(|h| sig(x[0] + h * x[1])));
+        compare_on_probes(&mut mlp, &mut input, exact).unwrap();
+        // Rounding-level differences pass; 2e-5 on output 2 from probe row 5 on does not.
+        let mut row = 0;
+        let off = |x: &[f32]| {
+            row += 1;
+            let mut y = exact(x)?;
+            y[1] += 2e-7;
+            if row > 5 {
+                y[2] += 2e-5;
+            }
+            Ok::<_, String>(y)
+        };
+        let e = compare_on_probes(&mut mlp, &mut input, off).unwrap_err();
+        assert!(e.contains("probe row 5, output 2"), "{e}");
+        let failing = |_: &[f32]| Err::<[f32; NUM_HORIZONS], _>("session gone");
+        let e = compare_on_probes(&mut mlp, &mut input, failing).unwrap_err();
+        assert!(e.contains("session gone"), "{e}");
+    }
+
+    #[test]
+    fn probes_cover_the_corners_of_the_clamp_range() {
+        let mut state = 1;
+        let mut rows = vec![[0.0f32; 3]; NATIVE_PROBE_ROWS];
+        for (r, row) in rows.iter_mut().enumerate() {
+            probe_row(r, &mut state, row);
+        }
+        assert_eq!(rows[0], [0.0; 3]);
+        assert_eq!(rows[1], [FEATURE_CLIP; 3]);
+        assert_eq!(rows[2], [-FEATURE_CLIP; 3]);
+        assert_eq!(rows[3], [FEATURE_CLIP, -FEATURE_CLIP, FEATURE_CLIP]);
+        assert!(rows[4..].iter().flatten().all(|v| v.abs() <= FEATURE_CLIP));
+        assert_ne!(rows[4], rows[5]);
+    }
 
     #[test]
     fn bounded_reads_refuse_devices_and_oversized_files() {

@@ -421,8 +421,8 @@ fn rear_alert_raises_caution_then_danger_and_holds() {
         }
     }
     assert!(
-        released.is_some(),
-        "the alert is released once the hold time is over"
+        released.is_some_and(|k| k <= 1),
+        "the alert is released once the hold time is over, not later: {released:?}"
     );
 }
 

@@ -57,6 +57,86 @@ mod tests {
         }
     }
 
+    /// The exporter's model of a 2-4-3 network, changed by `edit`, then read back.
+    fn read_edited(edit: impl FnOnce(&mut onnx_protobuf::GraphProto)) -> String {
+        let spec = MlpSpec {
+            inputs: 2,
+            hidden: vec![4],
+            outputs: 3,
+        };
+        let net = GvfNet::new_seeded(spec, 3).unwrap();
+        let mut model = crate::onnx_export::build_model(&net.weights().unwrap(), &[]).unwrap();
+        edit(model.graph.as_mut().unwrap());
+        let bytes = model.write_to_bytes().unwrap();
+        layers_from_bytes(&bytes).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn refuses_what_the_exporter_does_not_write() {
+        let gemm0 = |g: &mut onnx_protobuf::GraphProto| g.node[0].clone();
+        type Edit = Box<dyn FnOnce(&mut onnx_protobuf::GraphProto)>;
+        let cases: Vec<(&str, Edit)> = vec![
+            (
+                "transA",
+                Box::new(|g| {
+                    let mut a = g.node[0].attribute[0].clone();
+                    a.name = "transA".into();
+                    g.node[0].attribute.push(a);
+                }),
+            ),
+            (
+                "alpha",
+                Box::new(|g| {
+                    let mut a = g.node[0].attribute[0].clone();
+                    a.name = "alpha".into();
+                    a.f = 2.0;
+                    g.node[0].attribute.push(a);
+                }),
+            ),
+            (
+                "no initializer",
+                Box::new(|g| drop(g.initializer.remove(1))),
+            ),
+            (
+                "nodes after the Sigmoid",
+                Box::new(move |g| {
+                    let extra = gemm0(g);
+                    g.node.push(extra);
+                }),
+            ),
+            (
+                "raw bytes",
+                Box::new(|g| {
+                    let t = &mut g.initializer[0];
+                    t.float_data.clear();
+                    t.raw_data = vec![0; 33];
+                }),
+            ),
+            ("data type", Box::new(|g| g.initializer[0].data_type = 6)),
+            (
+                "both float_data and raw_data",
+                Box::new(|g| {
+                    let t = &mut g.initializer[0];
+                    t.float_data = vec![0.0; 8];
+                    t.raw_data = vec![0; 32];
+                }),
+            ),
+            (
+                "values for dims",
+                Box::new(|g| g.initializer[0].dims = vec![4, 3]),
+            ),
+            (
+                "bias layer0.bias has dims",
+                Box::new(|g| g.initializer[1].dims = vec![5]),
+            ),
+            ("Tanh", Box::new(|g| g.node[1].op_type = "Tanh".into())),
+        ];
+        for (needle, edit) in cases {
+            let e = read_edited(edit);
+            assert!(e.contains(needle), "{needle}: {e}");
+        }
+    }
+
     #[test]
     fn rejects_garbage() {
         assert!(layers_from_bytes(b"not an onnx file at all").is_err());
