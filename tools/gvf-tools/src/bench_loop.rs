@@ -269,7 +269,8 @@ pub struct LoopOptions {
     pub variant: LoopVariant,
 }
 
-/// Which timing aids of the tick loop a run uses (none of them changes an output).
+/// Which timing aids of the tick loop a run uses (none of them changes an output), or the
+/// native inference engine instead of ONNX Runtime.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LoopVariant {
     /// The daemon's configuration (pre-deadline warm-up and busy-wait as configured).
@@ -278,11 +279,17 @@ pub enum LoopVariant {
     NoWarmUp,
     /// `tick.spin_lead_ms = 0`.
     NoSpin,
+    /// `models.engine = "native"` (the networks in plain Rust instead of ONNX Runtime).
+    NativeEngine,
 }
 
 impl LoopVariant {
     /// The comparison variants (every one but the daemon's own).
-    pub const COMPARISONS: [LoopVariant; 2] = [LoopVariant::NoWarmUp, LoopVariant::NoSpin];
+    pub const COMPARISONS: [LoopVariant; 3] = [
+        LoopVariant::NoWarmUp,
+        LoopVariant::NoSpin,
+        LoopVariant::NativeEngine,
+    ];
 
     /// Label suffix and directory suffix of a comparison run; `None` for the daemon's own.
     pub fn suffix(self) -> Option<(&'static str, &'static str)> {
@@ -290,6 +297,7 @@ impl LoopVariant {
             LoopVariant::AsConfigured => None,
             LoopVariant::NoWarmUp => Some(("no warm-up", "no-warm-up")),
             LoopVariant::NoSpin => Some(("no spin", "no-spin")),
+            LoopVariant::NativeEngine => Some(("native engine", "native-engine")),
         }
     }
 
@@ -324,6 +332,9 @@ pub fn run_one(
         LoopVariant::AsConfigured => {}
         LoopVariant::NoWarmUp => config.tick.warm_up_lead_ms = 0.0,
         LoopVariant::NoSpin => config.tick.spin_lead_ms = 0.0,
+        LoopVariant::NativeEngine => {
+            config.models.engine = gvf_safetyd::model::InferenceEngine::Native
+        }
     }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);

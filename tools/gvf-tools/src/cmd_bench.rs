@@ -74,6 +74,9 @@ pub struct BenchArgs {
     /// (`tick.spin_lead_ms = 0`), for the comparison.
     #[arg(long)]
     pub compare_spin: bool,
+    /// Loop: after each run, the same run with `models.engine = "native"`, for the comparison.
+    #[arg(long)]
+    pub compare_engine: bool,
 }
 
 fn sibling_bin(name: &str) -> Result<PathBuf> {
@@ -160,6 +163,9 @@ fn loops(a: &BenchArgs) -> Result<()> {
             }
             if a.compare_spin {
                 variants.push(bench_loop::LoopVariant::NoSpin);
+            }
+            if a.compare_engine {
+                variants.push(bench_loop::LoopVariant::NativeEngine);
             }
             for variant in variants {
                 let o = bench_loop::LoopOptions {
