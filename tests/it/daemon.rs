@@ -91,13 +91,18 @@ fn model_cards(dir: &Path) -> ([PathBuf; 3], &'static str) {
     )
 }
 
-/// A config file using `cards`, plus `extra` TOML appended.
-fn write_config(path: &Path, cards: &[PathBuf; 3], extra: &str) {
+/// The default config using `cards`.
+fn config_with(cards: &[PathBuf; 3]) -> Config {
     let mut c = Config::default();
     c.models.front_card = cards[0].clone();
     c.models.rear_card = cards[1].clone();
     c.models.speed_card = cards[2].clone();
-    std::fs::write(path, format!("{}\n{extra}", c.to_toml())).unwrap();
+    c
+}
+
+/// A config file using `cards`, plus `extra` TOML appended.
+fn write_config(path: &Path, cards: &[PathBuf; 3], extra: &str) {
+    std::fs::write(path, format!("{}\n{extra}", config_with(cards).to_toml())).unwrap();
 }
 
 fn daemon() -> PathBuf {
@@ -426,10 +431,7 @@ fn replay_of_the_same_log_is_byte_identical() {
 
     // `engine = native`: its replays are byte-identical too, on the same ticks, and command
     // what ONNX Runtime commands (the two engines' predictions differ by rounding only).
-    let mut c = Config::default();
-    c.models.front_card = cards[0].clone();
-    c.models.rear_card = cards[1].clone();
-    c.models.speed_card = cards[2].clone();
+    let mut c = config_with(&cards);
     c.models.engine = gvf_safetyd::model::InferenceEngine::Native;
     let native_config = dir.join("native.toml");
     std::fs::write(&native_config, c.to_toml()).unwrap();

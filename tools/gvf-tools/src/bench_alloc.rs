@@ -202,8 +202,8 @@ impl OutputSink for NullSink {
 /// Per-tick allocation counts of one (log, sink) case.
 #[derive(Debug, Clone, Serialize)]
 struct Case {
-    /// `[models] engine`: `onnxruntime` or `native`.
-    engine: String,
+    /// `[models] engine` (serialised as in the config: `onnxruntime` or `native`).
+    engine: InferenceEngine,
     log: String,
     sink: String,
     ticks: u64,
@@ -298,7 +298,7 @@ fn run_case(
     }
     let nf = n.max(1) as f64;
     Ok(Case {
-        engine: engine_name(engine).into(),
+        engine,
         log: label.into(),
         sink: sink_name.into(),
         ticks: n,
@@ -312,13 +312,6 @@ fn run_case(
         rust_allocs_per_tick_mean: rust_total as f64 / nf,
         rust_allocs_per_tick_max: rust_max,
     })
-}
-
-fn engine_name(engine: InferenceEngine) -> &'static str {
-    match engine {
-        InferenceEngine::Onnxruntime => "onnxruntime",
-        InferenceEngine::Native => "native",
-    }
 }
 
 fn part(name: &str, calls: u64, mut f: impl FnMut()) -> Part {
@@ -419,7 +412,7 @@ fn main() -> Result<()> {
     };
     for c in &report.cases {
         eprintln!(
-            "alloc {} / {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
+            "alloc {:?} / {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
             c.engine, c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
             c.rust_allocs_per_tick_mean, c.rust_allocs_per_tick_max, c.frees_per_tick_mean, c.bytes_per_tick_mean
         );
