@@ -132,7 +132,7 @@ for_all_types!(type_tests);
 fn fingerprints_are_lcm_gen_values() {
     // Values printed by lcm-gen 1.5.3's Python classes (`_get_packed_fingerprint()`); the
     // interop tests recheck them against lcm-gen at test time.
-    assert_eq!(AccCommand::FINGERPRINT, 0x0e5c03d6a617bca4);
+    assert_eq!(AccCommand::FINGERPRINT, 0xa2dfc46d5f5b77c5);
     assert_eq!(EgoState::FINGERPRINT, 0xe491fd166bee3d5e);
     assert_eq!(PointCloud::FINGERPRINT, 0xd20182398e514542);
     assert_eq!(SafetyState::FINGERPRINT, 0x9e3a118fe95a0383);

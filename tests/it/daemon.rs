@@ -429,26 +429,28 @@ fn replay_of_the_same_log_is_byte_identical() {
         assert_eq!(again.get(k), Some(v), "tick {k:?} before the skip differs");
     }
 
-    // `engine = native`: its replays are byte-identical too, on the same ticks, and command
-    // what ONNX Runtime commands (the two engines' predictions differ by rounding only).
+    // `engine = onnxruntime`: its replays are byte-identical too, on the same ticks, and
+    // command what the default native engine commands (the two engines' predictions differ by
+    // rounding only).
     let mut c = config_with(&cards);
-    c.models.engine = gvf_safetyd::model::InferenceEngine::Native;
-    let native_config = dir.join("native.toml");
-    std::fs::write(&native_config, c.to_toml()).unwrap();
-    let (na, nb) = (dir.join("na.lcmlog"), dir.join("nb.lcmlog"));
-    replay(&input, &na, &native_config);
-    replay(&input, &nb, &native_config);
-    let bna = std::fs::read(&na).unwrap();
+    assert_eq!(c.models.engine, gvf_safetyd::model::InferenceEngine::Native);
+    c.models.engine = gvf_safetyd::model::InferenceEngine::Onnxruntime;
+    let ort_config = dir.join("ort.toml");
+    std::fs::write(&ort_config, c.to_toml()).unwrap();
+    let (oa, ob) = (dir.join("oa.lcmlog"), dir.join("ob.lcmlog"));
+    replay(&input, &oa, &ort_config);
+    replay(&input, &ob, &ort_config);
+    let boa = std::fs::read(&oa).unwrap();
     assert!(
-        bna == std::fs::read(&nb).unwrap(),
-        "two native replays differ"
+        boa == std::fs::read(&ob).unwrap(),
+        "two ONNX Runtime replays differ"
     );
-    let native = outputs_by_tick(&read_log(&na));
+    let ort_by_tick = outputs_by_tick(&read_log(&oa));
     assert_eq!(
-        native.keys().collect::<Vec<_>>(),
+        ort_by_tick.keys().collect::<Vec<_>>(),
         by_tick.keys().collect::<Vec<_>>()
     );
-    for ((k, ort), nat) in by_tick.iter().zip(native.values()) {
+    for ((k, nat), ort) in by_tick.iter().zip(ort_by_tick.values()) {
         match k.1.as_str() {
             "ACC_COMMAND" => {
                 let (o, n) = (

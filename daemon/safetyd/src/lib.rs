@@ -3,9 +3,9 @@
 //! A receive thread takes every LCM message raw, decodes and counts it ([`input`]) and hands it
 //! over a bounded queue (oldest dropped when full) to the tick thread. The tick thread runs the
 //! [`pipeline`] on absolute deadlines ([`schedule`], [`clock`]): latch → perception → features
-//! → GVF inference ([`model`], ONNX Runtime via `ort`, or `gvf_core::mlp` with `engine = native`)
-//! → supervisor and controller → rear alert
-//! → publish. Only the tick time feeds the outputs; timing goes to [`telemetry`] and
+//! → GVF inference ([`model`]: `gvf_core::mlp` by default, checked against ONNX Runtime via
+//! `ort` at load; ONNX Runtime itself with `engine = onnxruntime`) → supervisor and controller
+//! → rear alert → publish. Only the tick time feeds the outputs; timing goes to [`telemetry`] and
 //! `monitor_stats_t`. Modes: [`live`] (LCM), [`replay`] (log in, log out, byte-identical),
 //! [`demo`] (closed loop against `gvf_sim` in-process).
 

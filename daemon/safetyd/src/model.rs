@@ -32,13 +32,18 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// Which code runs the GVF networks each tick (`[models] engine`).
+///
+/// Every model's ONNX Runtime session is loaded and test-run at start-up whichever engine
+/// runs the ticks. The default is `native`: the daemon's target is no heap allocation per
+/// tick, and ONNX Runtime allocates inside every run (25 per model, `docs/BENCHMARKS.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum InferenceEngine {
     /// The model's ONNX Runtime session.
-    #[default]
     Onnxruntime,
-    /// `gvf_core::mlp` on the ONNX file's weights, checked against ONNX Runtime at load.
+    /// `gvf_core::mlp` on the ONNX file's weights, checked against the ONNX Runtime session
+    /// on probe inputs at load.
+    #[default]
     Native,
 }
 

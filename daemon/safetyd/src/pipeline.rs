@@ -413,6 +413,7 @@ impl Pipeline {
         let o = &mut self.outputs;
         o.acc.utime = ctx.now_us;
         o.acc.tick = ctx.tick;
+        o.acc.ego_utime = self.latch.ego().map_or(0, |(e, _)| e.utime);
         o.acc.target_speed_mps = self.controller_out.target_speed_mps;
         o.acc.mode = mode_code(self.controller_out.mode);
         o.acc.front_prediction = finite_or_zero(pred.front[self.controller_h]);

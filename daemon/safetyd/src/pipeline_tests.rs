@@ -18,6 +18,7 @@ use msg_types::{AccCommand, EgoState, LcmMessage, PointCloud, RearAlert, SafetyS
 use crate::clock::MockClock;
 use crate::config::Config;
 use crate::input::{InputCounters, InputDecoder};
+use crate::model::InferenceEngine;
 use crate::ort_lib::init_onnxruntime;
 use crate::pipeline::{Models, Pipeline, TickContext, TickOutputs};
 use crate::schedule::Schedule;
@@ -488,8 +489,12 @@ fn missing_ego_state_enters_fail_safe() {
 
 #[test]
 fn non_finite_model_output_enters_fail_safe_on_the_same_tick_and_recovers() {
-    // logit = +inf · ego speed: 1.0 while moving, NaN (0 · inf) at standstill.
-    let mut rig = Rig::new(config_with_models("nan", Logit::InfTimes("ego_speed_mps")));
+    // logit = +inf · ego speed: 1.0 while moving, NaN (0 · inf) at standstill. The native
+    // engine refuses such a model at load (its all-zeros probe gives NaN), so this runs the
+    // ONNX Runtime engine, which loads it and faults at run time.
+    let mut config = config_with_models("nan", Logit::InfTimes("ego_speed_mps"));
+    config.models.engine = InferenceEngine::Onnxruntime;
+    let mut rig = Rig::new(config);
     warm_up(&mut rig, World::default());
     let stopped = World {
         speed_mps: 0.0,
@@ -545,4 +550,35 @@ fn outputs_decode_with_the_tick_time_and_number() {
     let s = SafetyState::decode(&m[4].data).unwrap();
     assert_eq!(s.tick, 1);
     RearAlert::decode(&m[5].data).unwrap();
+}
+
+#[test]
+fn acc_command_names_the_ego_state_it_answers() {
+    let mut rig = Rig::new(config_with_models("egout", Logit::Bias(5.0)));
+    let silent = World {
+        send_ego: false,
+        ..World::default()
+    };
+    // Before the vehicle has been heard from: 0.
+    assert_eq!(rig.tick(silent).acc.ego_utime, 0);
+    // Each tick answers the state captured 10 ms before it.
+    for _ in 0..3 {
+        let next = rig.schedule.next_deadline_us();
+        assert_eq!(rig.tick(World::default()).acc.ego_utime, next - 10_000);
+    }
+    // A tick without a new state still names the latched one.
+    let latched = rig.pipeline.outputs().acc.ego_utime;
+    assert_eq!(rig.tick(silent).acc.ego_utime, latched);
+}
+
+#[test]
+fn the_native_engine_refuses_a_model_that_gives_nan_on_a_probe() {
+    let config = config_with_models("nanload", Logit::InfTimes("ego_speed_mps"));
+    assert_eq!(config.models.engine, InferenceEngine::Native);
+    let (env, _) = init_onnxruntime(None).expect("ONNX Runtime (run scripts/setup.sh)");
+    let Err(err) = Models::load(&env, &config) else {
+        panic!("the native engine loaded a model that gives NaN");
+    };
+    let err = err.to_string();
+    assert!(err.contains("front.onnx") && err.contains("probe"), "{err}");
 }

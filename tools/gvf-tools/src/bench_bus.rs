@@ -43,8 +43,8 @@ pub const BUS_URL: &str = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=3355443
 pub const PING: &str = "BENCH_PING";
 /// Pong channel.
 pub const PONG: &str = "BENCH_PONG";
-/// Size of the pong: an encoded `acc_command_t` (8-byte fingerprint + 29 bytes).
-pub const PONG_BYTES: usize = 37;
+/// Size of the pong: an encoded `acc_command_t` (8-byte fingerprint + 37 bytes).
+pub const PONG_BYTES: usize = 45;
 
 /// Publishes borrowed bytes (the `lcm` crate copies them once, as for any message).
 struct RawOut<'a>(&'a [u8]);
@@ -537,4 +537,15 @@ fn print(r: &BusResult) {
         "{}",
         pct_line("ping-pong RTT (floor)", "µs", &r.pingpong_us)
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pong_is_acc_command_sized() {
+        use msg_types::{AccCommand, LcmMessage};
+        assert_eq!(PONG_BYTES, AccCommand::default().encode().len());
+    }
 }

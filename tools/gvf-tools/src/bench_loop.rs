@@ -269,8 +269,8 @@ pub struct LoopOptions {
     pub variant: LoopVariant,
 }
 
-/// Which timing aids of the tick loop a run uses (none of them changes an output), or the
-/// native inference engine instead of ONNX Runtime.
+/// Which timing aids of the tick loop a run uses (none of them changes an output), or ONNX
+/// Runtime instead of the default native inference engine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LoopVariant {
     /// The daemon's configuration (pre-deadline warm-up and busy-wait as configured).
@@ -279,8 +279,9 @@ pub enum LoopVariant {
     NoWarmUp,
     /// `tick.spin_lead_ms = 0`.
     NoSpin,
-    /// `models.engine = "native"` (the networks in plain Rust instead of ONNX Runtime).
-    NativeEngine,
+    /// `models.engine = "onnxruntime"` (the networks in ONNX Runtime sessions instead of
+    /// plain Rust).
+    OrtEngine,
 }
 
 impl LoopVariant {
@@ -288,7 +289,7 @@ impl LoopVariant {
     pub const COMPARISONS: [LoopVariant; 3] = [
         LoopVariant::NoWarmUp,
         LoopVariant::NoSpin,
-        LoopVariant::NativeEngine,
+        LoopVariant::OrtEngine,
     ];
 
     /// Label suffix and directory suffix of a comparison run; `None` for the daemon's own.
@@ -297,7 +298,7 @@ impl LoopVariant {
             LoopVariant::AsConfigured => None,
             LoopVariant::NoWarmUp => Some(("no warm-up", "no-warm-up")),
             LoopVariant::NoSpin => Some(("no spin", "no-spin")),
-            LoopVariant::NativeEngine => Some(("native engine", "native-engine")),
+            LoopVariant::OrtEngine => Some(("onnxruntime engine", "onnxruntime-engine")),
         }
     }
 
@@ -332,8 +333,8 @@ pub fn run_one(
         LoopVariant::AsConfigured => {}
         LoopVariant::NoWarmUp => config.tick.warm_up_lead_ms = 0.0,
         LoopVariant::NoSpin => config.tick.spin_lead_ms = 0.0,
-        LoopVariant::NativeEngine => {
-            config.models.engine = gvf_safetyd::model::InferenceEngine::Native
+        LoopVariant::OrtEngine => {
+            config.models.engine = gvf_safetyd::model::InferenceEngine::Onnxruntime
         }
     }
     let period_us = config.period_us();

@@ -14,6 +14,7 @@ use serde_json::Value;
 
 use crate::bench_common::{init_ort, machine, model_set, write_json, Machine};
 use crate::{bench_bus, bench_loop, bench_replay, bench_stages};
+use gvf_safetyd::model::InferenceEngine;
 
 /// Which part of the suite.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -74,7 +75,8 @@ pub struct BenchArgs {
     /// (`tick.spin_lead_ms = 0`), for the comparison.
     #[arg(long)]
     pub compare_spin: bool,
-    /// Loop: after each run, the same run with `models.engine = "native"`, for the comparison.
+    /// Loop: after each run, the same run with `models.engine = "onnxruntime"`, for the
+    /// comparison.
     #[arg(long)]
     pub compare_engine: bool,
 }
@@ -165,7 +167,7 @@ fn loops(a: &BenchArgs) -> Result<()> {
                 variants.push(bench_loop::LoopVariant::NoSpin);
             }
             if a.compare_engine {
-                variants.push(bench_loop::LoopVariant::NativeEngine);
+                variants.push(bench_loop::LoopVariant::OrtEngine);
             }
             for variant in variants {
                 let o = bench_loop::LoopOptions {
@@ -634,7 +636,14 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let rust = f(c, &["rust_allocs_per_tick_mean"]);
             // Results written before the engine choice existed ran ONNX Runtime.
             let engine = c["engine"].as_str().unwrap_or("onnxruntime");
-            let case = format!("{engine} engine, {} / {}", s(c, &["log"]), s(c, &["sink"]));
+            let default_engine = serde_json::to_value(InferenceEngine::default())
+                .is_ok_and(|d| d.as_str() == Some(engine));
+            let case = format!(
+                "{engine} engine{}, {} / {}",
+                if default_engine { " (the default)" } else { "" },
+                s(c, &["log"]),
+                s(c, &["sink"])
+            );
             row(
                 &mut t,
                 format!("heap allocations per tick, {case}"),

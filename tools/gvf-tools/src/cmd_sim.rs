@@ -122,12 +122,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 samples.push(PlotSample::from(t))
             })?;
             println!(
-                "sim {} seed {} closed loop{}: {} steps, {} commands received, collision: {:?}",
+                "sim {} seed {} closed loop{}: {} steps, {} commands received ({} stale), collision: {:?}",
                 args.scenario,
                 args.seed,
                 if args.lockstep { " (lockstep)" } else { "" },
                 summary.steps,
                 summary.commands,
+                summary.stale_commands,
                 summary.collision
             );
         }

@@ -1,6 +1,7 @@
 //! Closed-loop simulation on the LCM bus: publish SENSOR_POINTS, EGO_STATE and SIM_TRUTH every
 //! 20 Hz step and apply the latest ACC_COMMAND.target_speed_mps to the ego, in real time or in
-//! lockstep (one step per received ACC_COMMAND). The `lcm` crate takes its provider from
+//! lockstep (one step per ACC_COMMAND computed from that step's EGO_STATE: a command whose
+//! `ego_utime` is older answers an earlier step and is dropped). The `lcm` crate takes its provider from
 //! LCM_DEFAULT_URL; `udpm://` is refused outside a private namespace (scripts/netns-run).
 
 use anyhow::{bail, Context, Result};
@@ -52,6 +53,8 @@ pub struct ClosedLoopOptions {
 pub struct ClosedLoopSummary {
     pub steps: u64,
     pub commands: u64,
+    /// Lockstep: commands dropped because they answered an earlier step.
+    pub stale_commands: u64,
     pub collision: Option<CollisionKind>,
 }
 
@@ -74,6 +77,24 @@ fn wall_clock_us() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as i64)
+}
+
+/// Lockstep: the first queued command computed from the step's EGO_STATE (`ego_utime`) or a
+/// later one; the commands before it answered an earlier step (a tick that ran before this
+/// step's messages arrived) and are dropped. Every command taken off the queue is counted.
+fn take_answer(
+    inbox: &mut VecDeque<AccCommand>,
+    step_ego_utime: i64,
+    s: &mut ClosedLoopSummary,
+) -> Option<AccCommand> {
+    while let Some(c) = inbox.pop_front() {
+        s.commands += 1;
+        if c.ego_utime >= step_ego_utime {
+            return Some(c);
+        }
+        s.stale_commands += 1;
+    }
+    None
 }
 
 /// Run `spec` to its end on the bus; `on_step` sees every published step's truth.
@@ -112,6 +133,7 @@ pub fn run_closed_loop(
     let mut s = ClosedLoopSummary {
         steps: 0,
         commands: 0,
+        stale_commands: 0,
         collision: None,
     };
     let start = Instant::now();
@@ -139,21 +161,22 @@ pub fn run_closed_loop(
         if opts.lockstep {
             let deadline =
                 Instant::now() + Duration::from_secs_f64(opts.lockstep_timeout_s.max(0.001));
-            while inbox.borrow().is_empty() {
+            let cmd = loop {
+                if let Some(c) = take_answer(&mut inbox.borrow_mut(), ego.utime, &mut s) {
+                    break c;
+                }
                 let now = Instant::now();
                 if now >= deadline {
                     bail!(
-                        "lockstep: no ACC_COMMAND within {} s at t = {:.2} s",
-                        opts.lockstep_timeout_s,
-                        t_us as f64 * 1e-6
+                        "lockstep: no ACC_COMMAND answering the EGO_STATE of t = {:.2} s within {} s",
+                        t_us as f64 * 1e-6,
+                        opts.lockstep_timeout_s
                     );
                 }
                 // Err = timeout; loop re-checks the inbox and the deadline.
                 let _ = lcm.handle_timeout((deadline - now).min(Duration::from_millis(100)));
-            }
-            let cmd = inbox.borrow_mut().pop_front().expect("non-empty inbox");
+            };
             target_mps = cmd.target_speed_mps;
-            s.commands += 1;
         } else {
             let next = start + Duration::from_micros(((s.steps + 1) as i64 * STEP_US) as u64);
             loop {
@@ -179,4 +202,38 @@ pub fn run_closed_loop(
     }
     s.collision = world.truth().collision;
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(ego_utime: i64, target_speed_mps: f64) -> AccCommand {
+        AccCommand {
+            ego_utime,
+            target_speed_mps,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn lockstep_drops_commands_that_answer_an_earlier_step() {
+        let mut s = ClosedLoopSummary {
+            steps: 0,
+            commands: 0,
+            stale_commands: 0,
+            collision: None,
+        };
+        // A fail-safe command from before the vehicle was heard (0), one for the previous
+        // step, then this step's answer and the next one's.
+        let mut q: VecDeque<_> = [cmd(0, 0.0), cmd(950, 1.0), cmd(1000, 2.0), cmd(1050, 3.0)]
+            .into_iter()
+            .collect();
+        let a = take_answer(&mut q, 1000, &mut s).unwrap();
+        assert_eq!(a.target_speed_mps, 2.0);
+        assert_eq!((s.commands, s.stale_commands, q.len()), (3, 2, 1));
+        // Nothing answers a later step yet.
+        assert!(take_answer(&mut q, 1100, &mut s).is_none());
+        assert_eq!((s.commands, s.stale_commands, q.len()), (4, 3, 0));
+    }
 }
