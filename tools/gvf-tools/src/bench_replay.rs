@@ -1,6 +1,8 @@
 //! Replay throughput and memory of `gvf-tools bench replay`:
 //! - ticks/s of `gvf_safetyd::replay::run_replay` (the daemon's replay: anchor pass, decode,
-//!   tick, write OUT) on the radar-only and LIDAR logs, as fast as possible, in-process;
+//!   tick, write OUT) on the radar-only and LIDAR logs, as fast as possible, in-process. The
+//!   log is read through once before the clock starts, so that the figure is the replay's and
+//!   not the disk's (the 3.4 GB LIDAR log read cold ran at a third of the speed);
 //! - peak RSS of the `gvf-safetyd replay` binary on the same logs (`wait4` rusage of the child).
 //!
 //! Live peak RSS is taken from the bus benchmark's daemon (`VmHWM` before it stops).
@@ -62,6 +64,19 @@ fn run_with_rusage(mut cmd: Command) -> Result<(bool, u64, f64)> {
     Ok((ok, ru.ru_maxrss as u64, wall))
 }
 
+/// Read `log` once, discarding the bytes, so that the timed replay finds it in the page cache.
+fn warm_page_cache(log: &Path) -> Result<()> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(log).with_context(|| format!("opening {}", log.display()))?;
+    let mut buf = vec![0u8; 8 << 20];
+    while f
+        .read(&mut buf)
+        .with_context(|| format!("reading {}", log.display()))?
+        > 0
+    {}
+    Ok(())
+}
+
 /// Replay `log` in-process and with the binary.
 #[allow(clippy::too_many_arguments)]
 pub fn run_one(
@@ -82,6 +97,7 @@ pub fn run_one(
         output: out.clone(),
         speed: None,
     };
+    warm_page_cache(log)?;
     let t = Instant::now();
     let report = run_replay(&config, loaded, &opts, Arc::new(StopSignal::new()))?;
     let wall_s = t.elapsed().as_secs_f64();
