@@ -52,11 +52,13 @@ impl RuleSpeedParams {
         }
     }
 
-    /// Target-speed action in [0, max_mps] (the daemon's action column).
+    /// Target-speed action in [0, max_mps] (the daemon's action column). At 20 Hz α_decel
+    /// = 0.4 m/s per tick lets the command fall at 8 m/s² at p_front = 0: the vehicle's
+    /// maximum braking and the daemon rule's α_decel.
     pub fn target_speed(max_mps: f64) -> Self {
         Self {
             beta: 0.6,
-            alpha_decel: 0.3,
+            alpha_decel: 0.4,
             alpha_speed: 0.025,
             e_min_mps: -2.0,
             e_max_mps: 2.0,
