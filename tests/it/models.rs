@@ -243,6 +243,36 @@ fn daemon_model_runs_see_each_new_input() {
     }
 }
 
+/// A non-finite input reaches the output with either engine (the native ReLU keeps NaN), and
+/// `predict` reports it as `NonFinite`, which the pipeline turns into a model fault and the
+/// fail-safe; the next finite input predicts normally again.
+#[test]
+fn both_engines_report_a_nan_input_as_a_non_finite_prediction() {
+    use gvf_safetyd::model::{GvfModel, InferenceEngine, PredictError};
+    let env = ort_env();
+    let dir = workspace_root().join("models");
+    let card_path = dir.join("front_safety.card.json");
+    let card = read_card(&card_path).unwrap();
+    let schema = gvf_train::observe::schema_for(card.cumulant);
+    for engine in [InferenceEngine::Native, InferenceEngine::Onnxruntime] {
+        let mut model = GvfModel::load(&env, &card_path, card.cumulant, schema, engine).unwrap();
+        let mut row = vec![0.5f32; schema.len()];
+        row[0] = f32::NAN;
+        let mut got = [0.0f32; GAMMAS.len()];
+        match model.predict(&row, &mut got) {
+            Err(PredictError::NonFinite) => {}
+            other => panic!("{engine:?}: {other:?} for a NaN input, output {got:?}"),
+        }
+        assert!(got.iter().any(|v| v.is_nan()), "{engine:?}: {got:?}");
+        row[0] = 0.5;
+        model.predict(&row, &mut got).unwrap();
+        assert!(
+            got.iter().all(|v| (0.0..=1.0).contains(v)),
+            "{engine:?}: {got:?}"
+        );
+    }
+}
+
 /// `engine = native` refuses, at load and naming the file, a graph ONNX Runtime runs but the
 /// native forward pass does not implement (here a LeakyRelu hidden activation); the same file
 /// loads with the ONNX Runtime engine.

@@ -123,9 +123,9 @@ pub struct ModelsConfig {
     pub speed_card: PathBuf,
     /// ONNX Runtime shared library; empty = `ORT_DYLIB_PATH`, then `.venv`, then the system.
     pub onnxruntime_library: PathBuf,
-    /// What runs the networks each tick: `onnxruntime` (a session per model), or `native`
-    /// (the same file's weights in plain Rust, checked against ONNX Runtime at start-up; no heap
-    /// allocation per tick).
+    /// What runs the networks each tick: `native` (the default: the file's weights in plain
+    /// Rust, checked against its ONNX Runtime session at start-up; no heap allocation per
+    /// tick), or `onnxruntime` (a session per model).
     pub engine: InferenceEngine,
 }
 

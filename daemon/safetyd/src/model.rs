@@ -2,12 +2,12 @@
 //! sha256) and its ONNX Runtime session (one intra-op thread, sequential), with preallocated
 //! input and output buffers. One call predicts all horizons (`[1, F] → [1, H]`).
 //!
-//! Two engines run the network on the tick thread ([`InferenceEngine`]): the ONNX Runtime
-//! session (the default), or `gvf_core`'s forward pass on the weights read from the same
-//! verified ONNX file (`native`). A native model is checked at load against its ONNX Runtime
-//! session on probe inputs and refused if they differ by more than [`NATIVE_TOLERANCE`]; it then
-//! predicts without any heap allocation, which ONNX Runtime's executor cannot do (it makes ~25
-//! allocations inside every run).
+//! Two engines run the network on the tick thread ([`InferenceEngine`]): `gvf_core`'s forward
+//! pass on the weights read from the same verified ONNX file (`native`, the default), or the
+//! ONNX Runtime session (`onnxruntime`). A native model is checked at load against its ONNX
+//! Runtime session on probe inputs and refused if they differ by more than
+//! [`NATIVE_TOLERANCE`]; it then predicts without any heap allocation, which ONNX Runtime's
+//! executor cannot do (it makes ~25 allocations inside every run).
 //!
 //! The input and output tensors are created once and bound to the session with an ORT
 //! `IoBinding`; a prediction writes the features into the bound input, runs the binding through

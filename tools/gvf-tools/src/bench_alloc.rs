@@ -237,6 +237,8 @@ struct Report {
     cases: Vec<Case>,
     parts: Vec<Part>,
     models: String,
+    /// The daemon's default `models.engine` in the build that measured (for the report's label).
+    default_engine: InferenceEngine,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -409,6 +411,7 @@ fn main() -> Result<()> {
         cases,
         parts,
         models: models.source.clone(),
+        default_engine: InferenceEngine::default(),
     };
     for c in &report.cases {
         eprintln!(

@@ -2,7 +2,7 @@
 //! - ticks/s of `gvf_safetyd::replay::run_replay` (the daemon's replay: anchor pass, decode,
 //!   tick, write OUT) on the radar-only and LIDAR logs, as fast as possible, in-process. The
 //!   log is read through once before the clock starts, so that the figure is the replay's and
-//!   not the disk's (the 3.4 GB LIDAR log read cold ran at a third of the speed);
+//!   not the disk's (the 3.4 GB LIDAR log read cold ran at a fifth of the speed);
 //! - peak RSS of the `gvf-safetyd replay` binary on the same logs (`wait4` rusage of the child).
 //!
 //! Live peak RSS is taken from the bus benchmark's daemon (`VmHWM` before it stops).

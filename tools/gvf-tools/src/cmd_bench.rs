@@ -14,7 +14,6 @@ use serde_json::Value;
 
 use crate::bench_common::{init_ort, machine, model_set, write_json, Machine};
 use crate::{bench_bus, bench_loop, bench_replay, bench_stages};
-use gvf_safetyd::model::InferenceEngine;
 
 /// Which part of the suite.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -636,8 +635,9 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let rust = f(c, &["rust_allocs_per_tick_mean"]);
             // Results written before the engine choice existed ran ONNX Runtime.
             let engine = c["engine"].as_str().unwrap_or("onnxruntime");
-            let default_engine = serde_json::to_value(InferenceEngine::default())
-                .is_ok_and(|d| d.as_str() == Some(engine));
+            // Results written before the field existed were measured when ONNX Runtime was the
+            // default (and, before that, the only engine).
+            let default_engine = r["default_engine"].as_str().unwrap_or("onnxruntime") == engine;
             let case = format!(
                 "{engine} engine{}, {} / {}",
                 if default_engine { " (the default)" } else { "" },

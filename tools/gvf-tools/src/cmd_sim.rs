@@ -40,10 +40,11 @@ pub struct SimArgs {
     /// Publish on the LCM bus (LCM_DEFAULT_URL) and apply ACC_COMMAND to the ego.
     #[arg(long)]
     pub closed_loop: bool,
-    /// Closed loop: advance one step per received ACC_COMMAND instead of real time.
+    /// Closed loop: advance one step per ACC_COMMAND answering the step's EGO_STATE (its
+    /// `ego_utime`) instead of real time; unanswered steps are published again every 200 ms.
     #[arg(long, requires = "closed_loop")]
     pub lockstep: bool,
-    /// Lockstep: give up when no ACC_COMMAND arrives for this long.
+    /// Lockstep: give up when no ACC_COMMAND answers a step for this long.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub lockstep_timeout: f64,
     /// Plot gaps and speeds of the run (PNG or SVG by extension).
@@ -121,15 +122,17 @@ pub fn run(args: &SimArgs) -> Result<()> {
             let summary = run_closed_loop(&spec, args.seed, &opts, |t| {
                 samples.push(PlotSample::from(t))
             })?;
+            let lockstep = if args.lockstep {
+                format!(
+                    " (lockstep; {} stale commands dropped, {} steps published again)",
+                    summary.stale_commands, summary.republished_steps
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "sim {} seed {} closed loop{}: {} steps, {} commands received ({} stale), collision: {:?}",
-                args.scenario,
-                args.seed,
-                if args.lockstep { " (lockstep)" } else { "" },
-                summary.steps,
-                summary.commands,
-                summary.stale_commands,
-                summary.collision
+                "sim {} seed {} closed loop: {} steps, {} commands received{lockstep}, collision: {:?}",
+                args.scenario, args.seed, summary.steps, summary.commands, summary.collision
             );
         }
     }

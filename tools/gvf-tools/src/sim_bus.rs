@@ -1,7 +1,9 @@
 //! Closed-loop simulation on the LCM bus: publish SENSOR_POINTS, EGO_STATE and SIM_TRUTH every
 //! 20 Hz step and apply the latest ACC_COMMAND.target_speed_mps to the ego, in real time or in
 //! lockstep (one step per ACC_COMMAND computed from that step's EGO_STATE: a command whose
-//! `ego_utime` is older answers an earlier step and is dropped). The `lcm` crate takes its provider from
+//! `ego_utime` is older answers an earlier step and is dropped; a step not answered within
+//! [`REPUBLISH_AFTER`] is published again, so a daemon that missed it, e.g. while it was
+//! still loading its models, picks it up). The `lcm` crate takes its provider from
 //! LCM_DEFAULT_URL; `udpm://` is refused outside a private namespace (scripts/netns-run).
 
 use anyhow::{bail, Context, Result};
@@ -40,6 +42,9 @@ impl lcm::Message for RawBytes {
     }
 }
 
+/// Lockstep: publish the step's messages again when no command has answered them this long.
+pub const REPUBLISH_AFTER: Duration = Duration::from_millis(200);
+
 /// Closed-loop options.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClosedLoopOptions {
@@ -49,12 +54,16 @@ pub struct ClosedLoopOptions {
 }
 
 /// What a closed-loop run did.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ClosedLoopSummary {
     pub steps: u64,
+    /// Commands taken off the bus: applied ones, and in lockstep the stale ones dropped
+    /// (commands still queued when the run ends are not counted).
     pub commands: u64,
     /// Lockstep: commands dropped because they answered an earlier step.
     pub stale_commands: u64,
+    /// Lockstep: steps published again because no command answered them in time.
+    pub republished_steps: u64,
     pub collision: Option<CollisionKind>,
 }
 
@@ -79,22 +88,33 @@ fn wall_clock_us() -> i64 {
         .map_or(0, |d| d.as_micros() as i64)
 }
 
-/// Lockstep: the first queued command computed from the step's EGO_STATE (`ego_utime`) or a
-/// later one; the commands before it answered an earlier step (a tick that ran before this
-/// step's messages arrived) and are dropped. Every command taken off the queue is counted.
+/// Lockstep: the first queued command computed from the step's EGO_STATE (`ego_utime` equal
+/// to its utime); the commands before it answered an earlier step (a tick that ran before
+/// this step's messages arrived) and are dropped. A command computed from a newer state than
+/// the step's means the daemon latched states from another source, which would make every
+/// step "answered": an error. Every command taken off the queue is counted.
 fn take_answer(
     inbox: &mut VecDeque<AccCommand>,
     step_ego_utime: i64,
     s: &mut ClosedLoopSummary,
-) -> Option<AccCommand> {
+) -> Result<Option<AccCommand>> {
     while let Some(c) = inbox.pop_front() {
         s.commands += 1;
-        if c.ego_utime >= step_ego_utime {
-            return Some(c);
+        if c.ego_utime == step_ego_utime {
+            return Ok(Some(c));
+        }
+        if c.ego_utime > step_ego_utime {
+            bail!(
+                "lockstep: an ACC_COMMAND answers EGO_STATE utime {} but this step's is {}: \
+                 another EGO_STATE publisher on the bus, or a daemon that latched a later run \
+                 (restart it)",
+                c.ego_utime,
+                step_ego_utime
+            );
         }
         s.stale_commands += 1;
     }
-    None
+    Ok(None)
 }
 
 /// Run `spec` to its end on the bus; `on_step` sees every published step's truth.
@@ -129,31 +149,31 @@ pub fn run_closed_loop(
     let mut target_mps = world.ego().speed_mps;
     let mut frame = SensorFrame::default();
     let mut pc = msg_types::PointCloud::default();
-    let mut buf = RawBytes::default();
-    let mut s = ClosedLoopSummary {
-        steps: 0,
-        commands: 0,
-        stale_commands: 0,
-        collision: None,
-    };
+    let mut s = ClosedLoopSummary::default();
+    let mut step_msgs: Vec<(&'static str, RawBytes)> = Vec::new();
     let start = Instant::now();
     loop {
         let t_us = world.time_us();
         world.sense(&mut frame);
+        // Clouds first, then the ego state: a command computed from this EGO_STATE saw them.
+        step_msgs.clear();
         for cloud in &frame.clouds {
             fill_point_cloud(cloud, t_us, &mut pc);
             pc.utime = base_us + t_us;
-            buf.0.clear();
-            pc.encode_into(&mut buf.0);
-            lcm.publish(channels::SENSOR_POINTS, &buf)?;
+            let mut b = RawBytes::default();
+            pc.encode_into(&mut b.0);
+            step_msgs.push((channels::SENSOR_POINTS, b));
         }
         let mut ego = ego_state_msg(&world.ego(), t_us);
         ego.utime = base_us + t_us;
         let truth = world.truth();
         let mut tm = sim_truth_msg(&truth);
         tm.utime = base_us + t_us;
-        lcm.publish(channels::EGO_STATE, &RawBytes(ego.encode()))?;
-        lcm.publish(channels::SIM_TRUTH, &RawBytes(tm.encode()))?;
+        step_msgs.push((channels::EGO_STATE, RawBytes(ego.encode())));
+        step_msgs.push((channels::SIM_TRUTH, RawBytes(tm.encode())));
+        for (channel, bytes) in &step_msgs {
+            lcm.publish(channel, bytes)?;
+        }
         on_step(&truth);
         if world.is_done() {
             break;
@@ -161,11 +181,19 @@ pub fn run_closed_loop(
         if opts.lockstep {
             let deadline =
                 Instant::now() + Duration::from_secs_f64(opts.lockstep_timeout_s.max(0.001));
+            let mut republish_at = Instant::now() + REPUBLISH_AFTER;
             let cmd = loop {
-                if let Some(c) = take_answer(&mut inbox.borrow_mut(), ego.utime, &mut s) {
+                if let Some(c) = take_answer(&mut inbox.borrow_mut(), ego.utime, &mut s)? {
                     break c;
                 }
                 let now = Instant::now();
+                if now >= republish_at {
+                    for (channel, bytes) in &step_msgs {
+                        lcm.publish(channel, bytes)?;
+                    }
+                    s.republished_steps += 1;
+                    republish_at = now + REPUBLISH_AFTER;
+                }
                 if now >= deadline {
                     bail!(
                         "lockstep: no ACC_COMMAND answering the EGO_STATE of t = {:.2} s within {} s",
@@ -174,7 +202,11 @@ pub fn run_closed_loop(
                     );
                 }
                 // Err = timeout; loop re-checks the inbox and the deadline.
-                let _ = lcm.handle_timeout((deadline - now).min(Duration::from_millis(100)));
+                let _ = lcm.handle_timeout(
+                    (deadline - now)
+                        .min(republish_at.saturating_duration_since(now))
+                        .max(Duration::from_millis(1)),
+                );
             };
             target_mps = cmd.target_speed_mps;
         } else {
@@ -218,22 +250,28 @@ mod tests {
 
     #[test]
     fn lockstep_drops_commands_that_answer_an_earlier_step() {
-        let mut s = ClosedLoopSummary {
-            steps: 0,
-            commands: 0,
-            stale_commands: 0,
-            collision: None,
-        };
+        let mut s = ClosedLoopSummary::default();
         // A fail-safe command from before the vehicle was heard (0), one for the previous
         // step, then this step's answer and the next one's.
         let mut q: VecDeque<_> = [cmd(0, 0.0), cmd(950, 1.0), cmd(1000, 2.0), cmd(1050, 3.0)]
             .into_iter()
             .collect();
-        let a = take_answer(&mut q, 1000, &mut s).unwrap();
+        let a = take_answer(&mut q, 1000, &mut s).unwrap().unwrap();
         assert_eq!(a.target_speed_mps, 2.0);
         assert_eq!((s.commands, s.stale_commands, q.len()), (3, 2, 1));
+        // The next step's answer is the next command.
+        let b = take_answer(&mut q, 1050, &mut s).unwrap().unwrap();
+        assert_eq!(b.target_speed_mps, 3.0);
         // Nothing answers a later step yet.
-        assert!(take_answer(&mut q, 1100, &mut s).is_none());
-        assert_eq!((s.commands, s.stale_commands, q.len()), (4, 3, 0));
+        assert!(take_answer(&mut q, 1100, &mut s).unwrap().is_none());
+        assert_eq!((s.commands, s.stale_commands, q.len()), (4, 2, 0));
+    }
+
+    #[test]
+    fn lockstep_refuses_a_daemon_that_answers_a_newer_state() {
+        let mut s = ClosedLoopSummary::default();
+        let mut q: VecDeque<_> = [cmd(5000, 1.0)].into_iter().collect();
+        let e = take_answer(&mut q, 1000, &mut s).unwrap_err().to_string();
+        assert!(e.contains("5000") && e.contains("1000"), "{e}");
     }
 }
