@@ -99,6 +99,7 @@ mod tests {
         let mut p = TablePredictor {
             front: vec![0.25],
             speed_mps: vec![0.0],
+            rear: vec![],
             calls: 0,
         };
         let mut out = ControlOutput::default();

@@ -5,6 +5,12 @@
 //! one batched speed query; fuzzify into "front safe", "close to target
 //! speed" and "comfortable"; combine with the product t-norm into the goal
 //! set g(a); act on the centroid `Σ g(a)^m a / Σ g(a)^m` (m = greediness).
+//!
+//! Beyond the paper, a fourth set "rear safe" from one batched rear-safety query
+//! ([`FuzzyParams::rear_floor`] < 1; the target-speed preset's 0.5) ranks the
+//! candidates by what each does to the vehicle behind, never vetoing one: the
+//! rear GVF is action-conditioned like the front one. The pedal preset keeps
+//! the paper's three sets.
 
 use super::controller::{
     check_finite, ActionSpace, Command, ControlError, ControlOutput, Controller, Observation,
@@ -30,6 +36,10 @@ pub struct FuzzyParams {
     pub comfort_drop: f64,
     /// Greediness exponent m of eq. 9.
     pub greediness_m: f64,
+    /// Rear-safe membership `floor + (1 − floor)·clip((p_rear − safe_lo)/(safe_hi − safe_lo))`
+    /// of the rear prediction under each candidate: it ranks candidates and never vetoes one
+    /// (> 0). 1 leaves the rear out (the paper's eq. 9, no rear query).
+    pub rear_floor: f64,
     /// Which horizon's predictions are fuzzified.
     pub horizon: usize,
     /// Action space; candidates are a uniform grid over it.
@@ -45,6 +55,7 @@ impl FuzzyParams {
             speed_sigma_mps: 3.0,
             comfort_drop: 0.5,
             greediness_m: 4.0,
+            rear_floor: 1.0,
             horizon: 2,
             space: ActionSpace::Pedal {
                 min: -1.0,
@@ -53,10 +64,12 @@ impl FuzzyParams {
         }
     }
 
-    /// Target-speed action in [0, max_mps].
+    /// Target-speed action in [0, max_mps], with the rear set at floor 0.5 (tuned on the
+    /// 12-seed experiments, `docs/baselines.md`).
     pub fn target_speed(max_mps: f64) -> Self {
         Self {
             comfort_drop: 20.0,
+            rear_floor: 0.5,
             space: ActionSpace::TargetSpeed { max_mps },
             ..Self::pedal()
         }
@@ -69,7 +82,9 @@ pub struct Memberships {
     pub safe: f64,
     pub speed: f64,
     pub comfort: f64,
-    /// Product t-norm of the three.
+    /// Rear safe (1 when the rear is left out).
+    pub rear: f64,
+    /// Product t-norm of the four.
     pub goal: f64,
 }
 
@@ -80,6 +95,7 @@ pub struct FuzzyController {
     candidates: [f64; CANDIDATES],
     front: [[f64; HORIZONS]; CANDIDATES],
     speed: [[f64; HORIZONS]; CANDIDATES],
+    rear: [[f64; HORIZONS]; CANDIDATES],
     members: [Memberships; CANDIDATES],
     cost: StepCost,
 }
@@ -95,6 +111,7 @@ impl FuzzyController {
             candidates,
             front: [[0.0; HORIZONS]; CANDIDATES],
             speed: [[0.0; HORIZONS]; CANDIDATES],
+            rear: [[1.0; HORIZONS]; CANDIDATES],
             members: [Memberships::default(); CANDIDATES],
             cost: StepCost::default(),
         }
@@ -114,6 +131,17 @@ impl FuzzyController {
     pub fn mu_safe(&self, p_front: f64) -> f64 {
         let p = &self.params;
         ((p_front - p.safe_lo) / (p.safe_hi - p.safe_lo)).clamp(0.0, 1.0)
+    }
+
+    /// Rear-safe membership of a rear prediction (in [`FuzzyParams::rear_floor`], 1]).
+    pub fn mu_rear(&self, p_rear: f64) -> f64 {
+        let f = self.params.rear_floor.clamp(0.0, 1.0);
+        f + (1.0 - f) * self.mu_safe(p_rear)
+    }
+
+    /// Whether the rear is queried (`rear_floor` < 1).
+    pub fn uses_rear(&self) -> bool {
+        self.params.rear_floor < 1.0
     }
 
     /// Close-to-target-speed membership of a speed prediction.
@@ -184,10 +212,17 @@ impl FuzzyController {
         check_predictions(Head::Front, &self.front)?;
         predictor.predict(Head::Speed, &self.candidates, &mut self.speed)?;
         check_predictions(Head::Speed, &self.speed)?;
+        let heads = if self.uses_rear() {
+            predictor.predict(Head::Rear, &self.candidates, &mut self.rear)?;
+            check_predictions(Head::Rear, &self.rear)?;
+            3
+        } else {
+            2
+        };
         self.cost = StepCost {
             predictions: CANDIDATES,
-            model_rows: 2 * CANDIDATES,
-            inference_calls: 2,
+            model_rows: heads * CANDIDATES,
+            inference_calls: heads,
         };
         let h = self.params.horizon.min(HORIZONS - 1);
         let mut goal = [0.0; CANDIDATES];
@@ -195,11 +230,17 @@ impl FuzzyController {
             let safe = self.mu_safe(self.front[k][h]);
             let speed = self.mu_speed(self.speed[k][h], obs.set_speed_mps);
             let comfort = self.mu_comfort(self.candidates[k], obs.ego_speed_mps);
-            let g = safe * speed * comfort;
+            let rear = if self.uses_rear() {
+                self.mu_rear(self.rear[k][h])
+            } else {
+                1.0
+            };
+            let g = safe * speed * comfort * rear;
             self.members[k] = Memberships {
                 safe,
                 speed,
                 comfort,
+                rear,
                 goal: g,
             };
             *g_k = g;
@@ -286,6 +327,7 @@ mod tests {
         let mut p = TablePredictor {
             front,
             speed_mps: vec![27.78; CANDIDATES],
+            rear: vec![],
             calls: 0,
         };
         let mut f = FuzzyController::new(FuzzyParams::pedal());
@@ -300,10 +342,59 @@ mod tests {
     }
 
     #[test]
+    fn rear_set_ranks_candidates_and_never_vetoes_one() {
+        let mut params = FuzzyParams::pedal();
+        params.rear_floor = 0.5;
+        let f = FuzzyController::new(params);
+        assert!(f.uses_rear());
+        assert_eq!(f.mu_rear(0.0), 0.5);
+        assert_eq!(f.mu_rear(0.9), 1.0);
+        assert!((f.mu_rear(0.65) - 0.75).abs() < 1e-12);
+        assert!(!FuzzyController::new(FuzzyParams::pedal()).uses_rear());
+        // Candidates -1.0 and -0.9 front-safe as in the hand-computed case above; the rear is
+        // unsafe (p = 0) under -1.0 and safe under -0.9, so -1.0's goal halves.
+        let mut front = vec![0.0; CANDIDATES];
+        front[0] = 1.0;
+        front[1] = 1.0;
+        let mut rear = vec![1.0; CANDIDATES];
+        rear[0] = 0.0;
+        let mut p = TablePredictor {
+            front,
+            speed_mps: vec![27.78; CANDIDATES],
+            rear,
+            calls: 0,
+        };
+        let mut f = FuzzyController::new(params);
+        let cmd = f.act(&obs(20.0, Some((30.0, 10.0)), 0.0), &mut p).unwrap();
+        assert_eq!(p.calls, 3);
+        let c = f.cost_last_step();
+        assert_eq!(
+            (c.predictions, c.model_rows, c.inference_calls),
+            (21, 63, 3)
+        );
+        let (w0, w1) = ((0.5f64 * 0.5).powi(4), 0.595f64.powi(4));
+        let want = -(w0 + w1 * 0.9) / (w0 + w1);
+        match cmd {
+            Command::Pedal(a) => assert!((a - want).abs() < 1e-9, "{a} vs {want}"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(f.memberships()[0].rear, 0.5);
+        // A rear model that fails is an error, not a silent paper-form step.
+        let mut no_rear = TablePredictor {
+            front: vec![1.0; CANDIDATES],
+            speed_mps: vec![27.78; CANDIDATES],
+            rear: vec![],
+            calls: 0,
+        };
+        assert!(f.act(&obs(20.0, None, 0.0), &mut no_rear).is_err());
+    }
+
+    #[test]
     fn empty_goal_set_brakes_fully() {
         let mut p = TablePredictor {
             front: vec![0.0; CANDIDATES],
             speed_mps: vec![27.78; CANDIDATES],
+            rear: vec![],
             calls: 0,
         };
         let mut f = FuzzyController::new(FuzzyParams::pedal());

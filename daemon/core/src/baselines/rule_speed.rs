@@ -229,6 +229,7 @@ mod tests {
         let mut p = TablePredictor {
             front: vec![0.0],
             speed_mps: vec![20.0],
+            rear: vec![],
             calls: 0,
         };
         let cmd = c.act(&obs(20.0, Some((10.0, 5.0)), 0.2), &mut p).unwrap();

@@ -90,6 +90,8 @@ impl Predictor for AnalyticPredictor {
 pub struct TablePredictor {
     pub front: Vec<f64>,
     pub speed_mps: Vec<f64>,
+    /// Empty: no rear model.
+    pub rear: Vec<f64>,
     pub calls: usize,
 }
 
@@ -104,7 +106,8 @@ impl Predictor for TablePredictor {
         let table = match head {
             Head::Front => &self.front,
             Head::Speed => &self.speed_mps,
-            Head::Rear => return Err(PredictError::NoModel(head)),
+            Head::Rear if self.rear.is_empty() => return Err(PredictError::NoModel(head)),
+            Head::Rear => &self.rear,
         };
         assert_eq!(table.len(), actions.len());
         for (o, &v) in out.iter_mut().zip(table) {
