@@ -31,6 +31,10 @@ pub struct ExperimentsArgs {
     /// Seeds per case.
     #[arg(long, default_value_t = 3)]
     pub seeds: u64,
+    /// First seed: cases run seeds first..first+seeds−1 (the long drives 3× as many, a
+    /// disjoint block per block of control seeds), e.g. a held-out set after tuning on 1..12.
+    #[arg(long, default_value_t = 1)]
+    pub first_seed: u64,
     /// Directory with front/rear/speed `.card.json` + `.onnx`.
     #[arg(long, default_value = "models")]
     pub models: PathBuf,
@@ -96,7 +100,7 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
         .unwrap_or_default();
     eprintln!("fitting the MPC next-state model on simulator transitions…");
     let mpc_model = fit_mpc_model(7, if args.reduced { 120.0 } else { 600.0 })?;
-    let cases = build_cases(args.reduced, args.seeds);
+    let cases = build_cases(args.reduced, args.first_seed, args.seeds);
     let kinds: Vec<ControllerKind> = ControllerKind::ALL
         .into_iter()
         .filter(|k| use_gvf || !k.needs_gvf())
@@ -193,6 +197,7 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         reduced: args.reduced,
         seeds: args.seeds,
+        first_seed: args.first_seed,
         threads,
         wall_s: started.elapsed().as_secs_f64(),
         models: model_cards,

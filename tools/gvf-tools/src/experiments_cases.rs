@@ -80,9 +80,10 @@ pub fn grid_duration_s(speed_mps: f64, decel_mps2: f64) -> f64 {
     (GRID_BRAKE_AT_S + speed_mps / decel_mps2 + GRID_HOLD_S + 5.0).max(35.0)
 }
 
-/// All cases. `reduced` keeps a few (for CI); `seeds` per case.
-pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
-    let seed_list: Vec<u64> = (1..=seeds.max(1)).collect();
+/// All cases. `reduced` keeps a few (for CI); `seeds` per case from `first_seed` on.
+pub fn build_cases(reduced: bool, first_seed: u64, seeds: u64) -> Vec<Case> {
+    let (first, n) = (first_seed.max(1), seeds.max(1));
+    let seed_list: Vec<u64> = (first..first + n).collect();
     let mut out = Vec::new();
     for scenario in ["emergency-stop", "follow-and-stop"] {
         out.push(Case {
@@ -151,7 +152,7 @@ pub fn build_cases(reduced: bool, seeds: u64) -> Vec<Case> {
     if !reduced {
         // Long drives, so that "≤ 1 false warning per hour" rests on hours, not minutes:
         // 9 × 10 min per scenario at 3 seeds (3 h in all, less where a collision ends one).
-        let long_seeds: Vec<u64> = (1..=seeds.max(1) * 3).collect();
+        let long_seeds: Vec<u64> = ((first - 1) * 3 + 1..=(first - 1 + n) * 3).collect();
         for scenario in ["stop-and-go", "random"] {
             out.push(Case {
                 id: format!("{scenario}-drive"),
@@ -174,13 +175,30 @@ mod tests {
 
     #[test]
     fn full_grid_has_at_least_60_cases_and_every_spec_resolves() {
-        let cases = build_cases(false, 3);
+        let cases = build_cases(false, 1, 3);
         let grid = cases.iter().filter(|c| c.group == CaseGroup::Grid).count();
         assert_eq!(grid, 6 * 4 * 3);
         for c in &cases {
             c.spec().unwrap();
         }
-        assert!(build_cases(true, 1).len() < 10);
+        assert!(build_cases(true, 1, 1).len() < 10);
+    }
+
+    #[test]
+    fn a_later_seed_block_shares_no_seed_with_the_first() {
+        let seeds = |first| {
+            build_cases(false, first, 12)
+                .into_iter()
+                .map(|c| (c.group == CaseGroup::FalseWarning, c.seeds))
+                .collect::<Vec<_>>()
+        };
+        let (tuning, held_out) = (seeds(1), seeds(13));
+        for ((long, a), (_, b)) in tuning.iter().zip(&held_out) {
+            let n = if *long { 36 } else { 12 };
+            assert_eq!((a.len(), b.len()), (n, n));
+            assert!(a.iter().all(|s| !b.contains(s)), "{a:?} / {b:?}");
+            assert_eq!(b[0], if *long { 37 } else { 13 });
+        }
     }
 
     #[test]
@@ -191,7 +209,7 @@ mod tests {
         assert!(grid_duration_s(v, 2.0) > 43.0);
         // Short stops keep the 35 s floor.
         assert_eq!(grid_duration_s(kmh(30.0), 9.0), 35.0);
-        for c in build_cases(false, 1)
+        for c in build_cases(false, 1, 1)
             .iter()
             .filter(|c| c.group == CaseGroup::Grid)
         {

@@ -18,6 +18,7 @@ pub struct RunInfo {
     pub command: String,
     pub reduced: bool,
     pub seeds: u64,
+    pub first_seed: u64,
     pub threads: usize,
     pub wall_s: f64,
     pub models: Vec<String>,
@@ -217,9 +218,10 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
     writeln!(s, "- command: `{}`", info.command)?;
     writeln!(
         s,
-        "- episodes: {} ({} seeds per case{}), {} worker threads, {:.0} s wall",
+        "- episodes: {} ({} seeds per case, from {}{}), {} worker threads, {:.0} s wall",
         records.len(),
         info.seeds,
+        info.first_seed,
         if info.reduced { ", reduced grid" } else { "" },
         info.threads,
         info.wall_s
