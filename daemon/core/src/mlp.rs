@@ -127,8 +127,8 @@ impl Mlp {
                     let s = w.iter().zip(x).fold(bias, |s, (wi, xi)| s + wi * xi);
                     // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so the
                     // caller sees a non-finite prediction instead of a made-up one. (The daemon's
-                    // features never hold NaN: normalisation maps non-finite values to 0. ONNX
-                    // Runtime's fused Gemm + Relu is not tested on NaN; this pass is.)
+                    // features never hold NaN: normalisation maps non-finite values to 0. Both
+                    // engines are tested to carry a NaN input to the output.)
                     *yo = if k == last {
                         1.0 / (1.0 + (-s).exp())
                     } else if s < 0.0 {

@@ -27,6 +27,10 @@ use crate::telemetry::Telemetry;
 
 const START_US: i64 = 1_700_000_000_000_000;
 const PERIOD_US: i64 = 50_000;
+/// The hand-built world's messages are captured this long before the next tick…
+const CAPTURE_BEFORE_US: i64 = 10_000;
+/// …and received this long before it.
+const RECEIVE_BEFORE_US: i64 = 5_000;
 
 /// How a hand-built model computes its logit (same for every horizon).
 #[derive(Clone, Copy)]
@@ -179,11 +183,12 @@ impl Rig {
         }
     }
 
-    /// Send the world's messages (captured 10 ms, received 5 ms before the next tick), then
-    /// run the next tick and return its outputs.
+    /// Send the world's messages (captured [`CAPTURE_BEFORE_US`], received
+    /// [`RECEIVE_BEFORE_US`] before the next tick), then run the next tick and return its
+    /// outputs.
     fn tick(&mut self, w: World) -> TickOutputs {
         let next = self.schedule.next_deadline_us();
-        let (capture, recv) = (next - 10_000, next - 5_000);
+        let (capture, recv) = (next - CAPTURE_BEFORE_US, next - RECEIVE_BEFORE_US);
         let ch_points = self.config.bus.sensor_points_channel.clone();
         let ch_ego = self.config.bus.ego_state_channel.clone();
         let mut send = |channel: &str, bytes: Vec<u8>| {
@@ -564,7 +569,10 @@ fn acc_command_names_the_ego_state_it_answers() {
     // Each tick answers the state captured 10 ms before it.
     for _ in 0..3 {
         let next = rig.schedule.next_deadline_us();
-        assert_eq!(rig.tick(World::default()).acc.ego_utime, next - 10_000);
+        assert_eq!(
+            rig.tick(World::default()).acc.ego_utime,
+            next - CAPTURE_BEFORE_US
+        );
     }
     // A tick without a new state still names the latched one.
     let latched = rig.pipeline.outputs().acc.ego_utime;

@@ -88,6 +88,39 @@ fn wall_clock_us() -> i64 {
         .map_or(0, |d| d.as_micros() as i64)
 }
 
+/// One step's encoded messages in publish order, kept for a lockstep re-publish; the buffers
+/// are reused from step to step (a LIDAR cloud is megabytes).
+#[derive(Default)]
+struct StepMessages {
+    msgs: Vec<(&'static str, RawBytes)>,
+    len: usize,
+}
+
+impl StepMessages {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// An empty buffer for the next message, on `channel`.
+    fn next(&mut self, channel: &'static str) -> &mut Vec<u8> {
+        if self.len == self.msgs.len() {
+            self.msgs.push((channel, RawBytes::default()));
+        }
+        let (c, bytes) = &mut self.msgs[self.len];
+        self.len += 1;
+        *c = channel;
+        bytes.0.clear();
+        &mut bytes.0
+    }
+
+    fn publish(&self, lcm: &mut lcm::Lcm) -> Result<()> {
+        for (channel, bytes) in &self.msgs[..self.len] {
+            lcm.publish(channel, bytes)?;
+        }
+        Ok(())
+    }
+}
+
 /// Lockstep: the first queued command computed from the step's EGO_STATE (`ego_utime` equal
 /// to its utime); the commands before it answered an earlier step (a tick that ran before
 /// this step's messages arrived) and are dropped. A command computed from a newer state than
@@ -150,7 +183,7 @@ pub fn run_closed_loop(
     let mut frame = SensorFrame::default();
     let mut pc = msg_types::PointCloud::default();
     let mut s = ClosedLoopSummary::default();
-    let mut step_msgs: Vec<(&'static str, RawBytes)> = Vec::new();
+    let mut step_msgs = StepMessages::default();
     let start = Instant::now();
     loop {
         let t_us = world.time_us();
@@ -160,20 +193,16 @@ pub fn run_closed_loop(
         for cloud in &frame.clouds {
             fill_point_cloud(cloud, t_us, &mut pc);
             pc.utime = base_us + t_us;
-            let mut b = RawBytes::default();
-            pc.encode_into(&mut b.0);
-            step_msgs.push((channels::SENSOR_POINTS, b));
+            pc.encode_into(step_msgs.next(channels::SENSOR_POINTS));
         }
         let mut ego = ego_state_msg(&world.ego(), t_us);
         ego.utime = base_us + t_us;
         let truth = world.truth();
         let mut tm = sim_truth_msg(&truth);
         tm.utime = base_us + t_us;
-        step_msgs.push((channels::EGO_STATE, RawBytes(ego.encode())));
-        step_msgs.push((channels::SIM_TRUTH, RawBytes(tm.encode())));
-        for (channel, bytes) in &step_msgs {
-            lcm.publish(channel, bytes)?;
-        }
+        ego.encode_into(step_msgs.next(channels::EGO_STATE));
+        tm.encode_into(step_msgs.next(channels::SIM_TRUTH));
+        step_msgs.publish(&mut lcm)?;
         on_step(&truth);
         if world.is_done() {
             break;
@@ -188,9 +217,7 @@ pub fn run_closed_loop(
                 }
                 let now = Instant::now();
                 if now >= republish_at {
-                    for (channel, bytes) in &step_msgs {
-                        lcm.publish(channel, bytes)?;
-                    }
+                    step_msgs.publish(&mut lcm)?;
                     s.republished_steps += 1;
                     republish_at = now + REPUBLISH_AFTER;
                 }

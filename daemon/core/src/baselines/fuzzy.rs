@@ -230,11 +230,8 @@ impl FuzzyController {
             let safe = self.mu_safe(self.front[k][h]);
             let speed = self.mu_speed(self.speed[k][h], obs.set_speed_mps);
             let comfort = self.mu_comfort(self.candidates[k], obs.ego_speed_mps);
-            let rear = if self.uses_rear() {
-                self.mu_rear(self.rear[k][h])
-            } else {
-                1.0
-            };
+            // Without the rear query `rear` stays at its initial 1.0 and μ_r(1.0) = 1.
+            let rear = self.mu_rear(self.rear[k][h]);
             let g = safe * speed * comfort * rear;
             self.members[k] = Memberships {
                 safe,
