@@ -1,17 +1,18 @@
 //! The experiments on a reduced grid (`gvf-tools experiments --reduced`: the paper's two
 //! scenarios and follow-and-stop at 50 and 110 km/h with the lead braking at 4.5 and 9 m/s²,
 //! attentive rear drivers) on the shipped models: the daemon's GVF rule-based controller and
-//! the ACC/CA baseline must not collide on any control case; the run writes its CSV, Markdown
-//! and plots.
+//! the ACC/CA baseline must not collide on any control case; the run writes its CSV, Markdown,
+//! plots and per-episode traces. `--case` refuses an id that is not a case.
 
 use std::process::Command;
 use std::time::Duration;
 
 use gvf_tests::{run_with_timeout, workspace_bin, workspace_root};
 
-/// Rows of `episodes.csv` as (header → value) maps.
+/// Rows of a CSV file (`episodes.csv`, a trace) as (header → value) maps.
 fn read_csv(path: &std::path::Path) -> Vec<std::collections::HashMap<String, String>> {
-    let text = std::fs::read_to_string(path).expect("episodes.csv");
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     let mut lines = text.lines();
     let header: Vec<String> = lines
         .next()
@@ -45,6 +46,7 @@ fn reduced_grid_has_no_collisions_for_gvf_rule_and_acc_ca() {
         root.join("models").to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        "--trace",
     ]);
     let o = run_with_timeout(cmd, Duration::from_secs(900));
     assert!(
@@ -82,5 +84,43 @@ fn reduced_grid_has_no_collisions_for_gvf_rule_and_acc_ca() {
             );
         }
     }
+    // `--trace`: one CSV per episode, a row per tick, readable by the same CSV reader.
+    for r in &rows {
+        let path = out.join("traces").join(format!(
+            "{}-s{}-{}.csv",
+            r["case"], r["seed"], r["controller"]
+        ));
+        let ticks = read_csv(&path);
+        let duration_s: f64 = r["duration_s"].parse().unwrap();
+        assert!(
+            (ticks.len() as f64 - duration_s / 0.05).abs() <= 2.0,
+            "{}: {} ticks for {duration_s} s",
+            path.display(),
+            ticks.len()
+        );
+        if r["controller"].starts_with("gvf-") {
+            let p: f64 = ticks[0]["front_prediction"].parse().unwrap();
+            assert!((0.0..=1.0).contains(&p), "{}: {p}", path.display());
+        }
+    }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn an_unknown_case_id_is_refused_by_name_before_anything_runs() {
+    let out = std::env::temp_dir().join(format!("gvf-exp-it-case-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = Command::new(workspace_bin("gvf-tools"))
+        .current_dir(workspace_root())
+        .args(["experiments", "--case", "grid-131kmh-2mps2-slow", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--case grid-131kmh-2mps2-slow: no such case"),
+        "{err}"
+    );
+    assert!(!out.exists(), "the run created {}", out.display());
 }

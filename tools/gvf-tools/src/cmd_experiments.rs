@@ -18,6 +18,7 @@ use crate::experiments_metrics::EpisodeMetrics;
 use crate::experiments_plots::write_fig4;
 use crate::experiments_predictor::OrtPredictor;
 use crate::experiments_report::{write_csv, write_markdown, RunInfo};
+use crate::experiments_trace::write_trace;
 
 /// Command-line arguments of `experiments`.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,6 +45,12 @@ pub struct ExperimentsArgs {
     /// Run without the GVF models (only ACC/CA and MPC; no rear alert).
     #[arg(long)]
     pub no_gvf: bool,
+    /// Run only the case with this id (repeatable), e.g. `grid-130kmh-2mps2-slow`.
+    #[arg(long = "case", value_name = "ID")]
+    pub cases: Vec<String>,
+    /// Write every episode's ticks to `OUT/traces/<case>-s<seed>-<controller>.csv`.
+    #[arg(long)]
+    pub trace: bool,
 }
 
 /// One finished episode.
@@ -65,6 +72,25 @@ struct Job {
 /// Run the experiments.
 pub fn run(args: &ExperimentsArgs) -> Result<()> {
     let started = Instant::now();
+    let mut cases = build_cases(args.reduced, args.first_seed, args.seeds);
+    if !args.cases.is_empty() {
+        if let Some(unknown) = args
+            .cases
+            .iter()
+            .find(|id| !cases.iter().any(|c| &c.id == *id))
+        {
+            bail!(
+                "--case {unknown}: no such case{} (ids look like `emergency-stop`, \
+                 `grid-130kmh-2mps2-slow`, `rear-approach-slow`, `random-drive`)",
+                if args.reduced {
+                    " in the reduced grid"
+                } else {
+                    ""
+                }
+            );
+        }
+        cases.retain(|c| args.cases.contains(&c.id));
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let threads = args.threads.clamp(1, 2);
@@ -100,7 +126,6 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
         .unwrap_or_default();
     eprintln!("fitting the MPC next-state model on simulator transitions…");
     let mpc_model = fit_mpc_model(7, if args.reduced { 120.0 } else { 600.0 })?;
-    let cases = build_cases(args.reduced, args.first_seed, args.seeds);
     let kinds: Vec<ControllerKind> = ControllerKind::ALL
         .into_iter()
         .filter(|k| use_gvf || !k.needs_gvf())
@@ -142,15 +167,25 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(job) = jobs.get(i) else { break };
                 let case = &cases[job.case];
-                let trace = case.group == CaseGroup::Paper && job.seed == case.seeds[0];
+                // The first seed of the paper scenarios feeds the Fig. 4 plots.
+                let plot = case.group == CaseGroup::Paper && job.seed == case.seeds[0];
                 let r = run_episode(
                     case,
                     job.seed,
                     job.controller,
                     mpc_model,
                     pred.as_mut(),
-                    trace,
-                );
+                    plot || args.trace,
+                )
+                .and_then(|mut out| {
+                    if args.trace {
+                        write_trace(&args.out, &case.id, job.seed, job.controller, &out.trace)?;
+                    }
+                    if !plot {
+                        out.trace = Vec::new();
+                    }
+                    Ok(out)
+                });
                 match r {
                     Ok(out) => {
                         if out.metrics.collision.is_some() {

@@ -23,15 +23,34 @@ use crate::experiments_predictor::OrtPredictor;
 /// Tick period, s.
 pub const DT_S: f64 = 0.05;
 
-/// One traced tick (for the Fig. 4 plots).
+/// One traced tick, true state after the step (the Fig. 4 plots and `--trace` CSVs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TracePoint {
     pub t_s: f64,
-    /// Gap minus the front zone length h_f (< 0: inside the zone), m.
-    pub safe_margin_m: f64,
-    pub gap_m: f64,
+    /// Lead vehicle: bumper-to-bumper gap m, speed m/s (None when no lead is ahead).
+    pub lead: Option<(f64, f64)>,
+    /// Rear vehicle: gap m, speed m/s.
+    pub rear: Option<(f64, f64)>,
     pub ego_speed_mps: f64,
     pub ego_accel_mps2: f64,
+    /// Target speed the simulator applied this step, m/s.
+    pub applied_target_mps: f64,
+    /// The controller's mode label.
+    pub mode: &'static str,
+    /// Front and rear GVF predictions at the previous action, the daemon's horizons
+    /// (NaN without the models).
+    pub front_prediction: f64,
+    pub rear_prediction: f64,
+    /// The rear alert's level (0 none, 1 caution, 2 danger).
+    pub rear_alert_level: u8,
+}
+
+impl TracePoint {
+    /// Gap minus the front zone length h_f (< 0: inside the zone), m.
+    pub fn safe_margin_m(&self) -> Option<f64> {
+        self.lead
+            .map(|(gap, _)| gap - (D_MIN_M + TAU_S * self.ego_speed_mps))
+    }
 }
 
 /// An episode's result.
@@ -66,6 +85,7 @@ pub fn run_episode(
     let mut frame = SensorFrame::default();
     let mut alert = RearAlert::new(config.rear_alert_params())?;
     let alert_h = Config::horizon_index(config.rear_alert.gamma).unwrap_or(HORIZONS - 1);
+    let front_h = Config::horizon_index(config.controller.gamma).unwrap_or(HORIZONS - 1);
     let mut alert_out = RearAlertOutput::default();
     let mut out = ControlOutput::default();
     let mut samples = Vec::with_capacity((world.duration_us() / 50_000) as usize + 1);
@@ -106,10 +126,17 @@ pub fn run_episode(
         };
         features.process(&perc, &ego_in, applied as f32, &mut feats);
         let mut rear_alert = false;
+        let (mut front_prediction, mut rear_prediction) = (f64::NAN, f64::NAN);
         if let Some(p) = predictor.as_deref_mut() {
             p.set_state(&feats);
             let mut rear = [[0.0; HORIZONS]];
             p.predict(Head::Rear, &[applied], &mut rear)?;
+            rear_prediction = rear[0][alert_h];
+            if record_trace {
+                let mut front = [[0.0; HORIZONS]];
+                p.predict(Head::Front, &[applied], &mut front)?;
+                front_prediction = front[0][front_h];
+            }
             alert.process(
                 now_us,
                 &RearAlertInput {
@@ -155,15 +182,18 @@ pub fn run_episode(
             compute_us,
         });
         if record_trace {
-            if let Some((gap, _)) = lead {
-                trace.push(TracePoint {
-                    t_s: truth.time_us as f64 * 1e-6,
-                    safe_margin_m: gap - (D_MIN_M + TAU_S * truth.ego_speed_mps),
-                    gap_m: gap,
-                    ego_speed_mps: truth.ego_speed_mps,
-                    ego_accel_mps2: truth.ego_accel_mps2,
-                });
-            }
+            trace.push(TracePoint {
+                t_s: truth.time_us as f64 * 1e-6,
+                lead,
+                rear: truth.rear.map(|r| (r.gap_m, r.speed_mps)),
+                ego_speed_mps: truth.ego_speed_mps,
+                ego_accel_mps2: truth.ego_accel_mps2,
+                applied_target_mps: applied,
+                mode: out.mode,
+                front_prediction,
+                rear_prediction,
+                rear_alert_level: alert_out.level as u8,
+            });
         }
         if let Some(c) = step.collision {
             collision = Some(match c {

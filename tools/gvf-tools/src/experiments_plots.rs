@@ -45,6 +45,10 @@ fn color(k: ControllerKind) -> RGBColor {
 
 type Series<'a> = Vec<(ControllerKind, &'a [TracePoint])>;
 
+fn with_lead(trace: &[TracePoint]) -> impl Iterator<Item = &TracePoint> {
+    trace.iter().filter(|p| p.lead.is_some())
+}
+
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
@@ -55,7 +59,8 @@ fn panel<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let pts = series.iter().flat_map(|(_, t)| t.iter());
+    // Only the ticks with a lead ahead (the safe front distance needs one).
+    let pts = series.iter().flat_map(|(_, t)| with_lead(t));
     let (mut t1, mut lo, mut hi) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
     for p in pts {
         t1 = t1.max(p.t_s);
@@ -84,7 +89,7 @@ where
         let c = color(*k);
         chart
             .draw_series(LineSeries::new(
-                trace.iter().map(|p| (p.t_s, y(p))),
+                with_lead(trace).map(|p| (p.t_s, y(p))),
                 c.stroke_width(2),
             ))
             .map_err(|e| anyhow!("{e}"))?
@@ -122,7 +127,7 @@ where
             &format!("({}) safe front distance, {scen}", ["a", "b"][col]),
             "gap − h_f  m",
             &series,
-            |p| p.safe_margin_m,
+            |p| p.safe_margin_m().unwrap_or(f64::NAN),
         )?;
         panel(
             &areas[2 + col],

@@ -83,7 +83,14 @@ pub struct ControlSummary {
     pub episodes: usize,
     pub front_collisions: usize,
     pub rear_collisions: usize,
-    /// Episodes with a collision whose (case, seed) ACC/CA drove without one.
+    /// Cases (a grid cell or paper scenario, all its seeds) in which ACC/CA had no collision
+    /// on any seed and this controller ran.
+    pub acc_clean_cases: usize,
+    /// This controller's collisions in those cases: the issue's "0 collisions on every case
+    /// where ACC/CA has none".
+    pub collisions_in_acc_clean_cases: usize,
+    /// Stricter, per seed: episodes with a collision whose (case, seed) ACC/CA drove without
+    /// one, whatever ACC/CA did on the case's other seeds.
     pub collisions_acc_clean: usize,
     pub zone_time_s: f64,
     pub zone_time_vs_acc: f64,
@@ -120,6 +127,11 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
         .filter(|r| is_control(r) && r.controller == ControllerKind::AccCa)
         .map(|r| ((r.case.id.as_str(), r.seed), r))
         .collect();
+    // Per case: did ACC/CA collide on any of its seeds?
+    let mut acc_case_collided: BTreeMap<&str, bool> = BTreeMap::new();
+    for ((case, _), r) in &acc {
+        *acc_case_collided.entry(case).or_default() |= r.metrics.collision.is_some();
+    }
     let mut out = BTreeMap::new();
     for kind in ControllerKind::ALL {
         let mine: Vec<&EpisodeRecord> = records
@@ -134,7 +146,14 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
             ..Default::default()
         };
         let (mut zone_me, mut zone_acc, mut jerk_me, mut jerk_acc) = (0.0, 0.0, 0.0, 0.0);
+        let mut clean_cases = std::collections::BTreeSet::new();
         for r in &mine {
+            if acc_case_collided.get(r.case.id.as_str()) == Some(&false) {
+                clean_cases.insert(r.case.id.as_str());
+                if r.metrics.collision.is_some() {
+                    s.collisions_in_acc_clean_cases += 1;
+                }
+            }
             let m = &r.metrics;
             match m.collision {
                 Some("front") => s.front_collisions += 1,
@@ -151,6 +170,7 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
                 jerk_acc += a.metrics.rms_jerk_mps3;
             }
         }
+        s.acc_clean_cases = clean_cases.len();
         s.zone_time_vs_acc = zone_me / zone_acc;
         s.jerk_vs_acc = jerk_me / jerk_acc;
         s.zone_time_s = mean(mine.iter().map(|r| r.metrics.front_zone_time_s));
@@ -241,16 +261,17 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
         "## Control: paper scenarios and grid ({} control episodes per controller)\n",
         sum.values().next().map_or(0, |c| c.episodes)
     )?;
-    writeln!(s, "| controller | front coll. | rear coll. | coll. where ACC/CA had none | front-zone time s (mean) | zone time / ACC/CA | RMS jerk m/s³ | jerk / ACC/CA | max decel m/s² | min gap m | stop gap m | predictions/step | model rows/step | compute µs mean | compute µs p99 (max) |")?;
+    writeln!(s, "| controller | front coll. | rear coll. | coll. in cases where ACC/CA had none (cases) | coll. where ACC/CA's same seed had none | front-zone time s (mean) | zone time / ACC/CA | RMS jerk m/s³ | jerk / ACC/CA | max decel m/s² | min gap m | stop gap m | predictions/step | model rows/step | compute µs mean | compute µs p99 (max) |")?;
     writeln!(
         s,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for (k, c) in &sum {
         writeln!(
             s,
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0} | {:.0} | {:.1} | {:.1} |",
-            k.name(), c.front_collisions, c.rear_collisions, c.collisions_acc_clean, c.zone_time_s,
+            "| {} | {} | {} | {} ({}) | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0} | {:.0} | {:.1} | {:.1} |",
+            k.name(), c.front_collisions, c.rear_collisions, c.collisions_in_acc_clean_cases,
+            c.acc_clean_cases, c.collisions_acc_clean, c.zone_time_s,
             c.zone_time_vs_acc, c.rms_jerk, c.jerk_vs_acc, c.max_decel, c.min_gap, c.stop_gap,
             c.predictions, c.model_rows, c.compute_mean_us, c.compute_p99_us
         )?;
@@ -355,9 +376,11 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
         };
         writeln!(
             s,
-            "- {}: 0 collisions where ACC/CA has none — {} ({}); front-zone time ≤ 1.2× ACC/CA — {} ({:.2}×); RMS jerk ≤ ACC/CA — {} ({:.2}×)",
+            "- {}: 0 collisions on every case where ACC/CA has none — {} ({} in the {} cases where ACC/CA had none on any seed; per seed, stricter: {} episodes with a collision where ACC/CA's same seed had none); front-zone time ≤ 1.2× ACC/CA — {} ({:.2}×); RMS jerk ≤ ACC/CA — {} ({:.2}×)",
             k.name(),
-            met(c.collisions_acc_clean == 0),
+            met(c.acc_clean_cases > 0 && c.collisions_in_acc_clean_cases == 0),
+            c.collisions_in_acc_clean_cases,
+            c.acc_clean_cases,
             c.collisions_acc_clean,
             met(c.zone_time_vs_acc <= 1.2),
             c.zone_time_vs_acc,
@@ -407,4 +430,61 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
     }
     std::fs::write(path, s)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments_cases::build_cases;
+    use crate::experiments_metrics::EpisodeMetrics;
+
+    fn record(case: &str, seed: u64, k: ControllerKind, collision: bool) -> EpisodeRecord {
+        let mut c = build_cases(true, 1, 1)
+            .into_iter()
+            .find(|c| c.group == CaseGroup::Grid)
+            .unwrap();
+        c.id = case.to_string();
+        EpisodeRecord {
+            case: c,
+            seed,
+            controller: k,
+            metrics: EpisodeMetrics {
+                collision: collision.then_some("rear"),
+                front_zone_time_s: 1.0,
+                rms_jerk_mps3: 1.0,
+                ..Default::default()
+            },
+            trace: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn collisions_are_scored_per_case_and_per_seed() {
+        use ControllerKind::{AccCa, RuleTarget};
+        let records = vec![
+            // Case a: ACC/CA clean on both seeds, the rule hit once: counts per case and per seed.
+            record("a", 1, AccCa, false),
+            record("a", 2, AccCa, false),
+            record("a", 1, RuleTarget, false),
+            record("a", 2, RuleTarget, true),
+            // Case b: ACC/CA hit on seed 1 only, the rule on seed 2 only: per seed only.
+            record("b", 1, AccCa, true),
+            record("b", 2, AccCa, false),
+            record("b", 1, RuleTarget, false),
+            record("b", 2, RuleTarget, true),
+            // Case c: both clean.
+            record("c", 1, AccCa, false),
+            record("c", 1, RuleTarget, false),
+        ];
+        let sum = control_summary(&records);
+        let rule = &sum[&RuleTarget];
+        assert_eq!(rule.acc_clean_cases, 2);
+        assert_eq!(rule.collisions_in_acc_clean_cases, 1);
+        assert_eq!(rule.collisions_acc_clean, 2);
+        let acc = &sum[&AccCa];
+        assert_eq!(
+            (acc.acc_clean_cases, acc.collisions_in_acc_clean_cases),
+            (2, 0)
+        );
+    }
 }

@@ -20,6 +20,7 @@ mod experiments_metrics;
 mod experiments_plots;
 mod experiments_predictor;
 mod experiments_report;
+mod experiments_trace;
 mod sim_bus;
 mod sim_plot;
 
