@@ -40,8 +40,11 @@ pub struct EpisodeMetrics {
     pub front_zone_time_s: f64,
     pub max_decel_mps2: f64,
     pub rms_jerk_mps3: f64,
-    /// Gap when the ego first came to rest behind a stopped lead.
+    /// Gap when the ego first came to rest (< 0.1 m/s) behind a stopped lead.
     pub stop_gap_m: Option<f64>,
+    /// Closest gap to the lead while it stood (< 0.1 m/s): the stop distance, also for an
+    /// ego that rolls slowly towards the stopped car without coming to rest.
+    pub standing_gap_m: Option<f64>,
     pub predictions_per_step: f64,
     pub model_rows_per_step: f64,
     pub compute_us_mean: f64,
@@ -78,8 +81,11 @@ pub fn summarise(
             if gap < D_MIN_M + TAU_S * s.ego_speed_mps {
                 m.front_zone_time_s += dt_s;
             }
-            if m.stop_gap_m.is_none() && i > 0 && s.ego_speed_mps < 0.1 && lead_v < 0.1 {
-                m.stop_gap_m = Some(gap);
+            if lead_v < 0.1 {
+                m.standing_gap_m = Some(m.standing_gap_m.map_or(gap, |g| g.min(gap)));
+                if m.stop_gap_m.is_none() && i > 0 && s.ego_speed_mps < 0.1 {
+                    m.stop_gap_m = Some(gap);
+                }
             }
         }
         m.max_decel_mps2 = m.max_decel_mps2.max(-s.ego_accel_mps2);
@@ -186,6 +192,26 @@ mod tests {
         assert!((m.rms_jerk_mps3 - 20.0).abs() < 1e-9);
         assert_eq!(m.predictions_per_step, 21.0);
         assert_eq!(m.stop_gap_m, None);
+        assert_eq!(m.standing_gap_m, None);
+    }
+
+    #[test]
+    fn stop_distance_with_and_without_coming_to_rest() {
+        // The lead stands from the second tick; the ego rolls 12 → 9 → 8 m and then rests.
+        let creep = vec![
+            sample(0.0, 2.0, 0.0, Some((14.0, 1.0))),
+            sample(0.05, 0.5, 0.0, Some((12.0, 0.0))),
+            sample(0.1, 0.3, 0.0, Some((9.0, 0.0))),
+            sample(0.15, 0.2, 0.0, Some((8.0, 0.0))),
+        ];
+        let m = summarise(&creep, 0.05, None);
+        assert_eq!((m.stop_gap_m, m.standing_gap_m), (None, Some(8.0)));
+        let mut rest = creep.clone();
+        rest.push(sample(0.2, 0.05, 0.0, Some((7.9, 0.0))));
+        rest.push(sample(0.25, 0.0, 0.0, Some((7.9, 0.5))));
+        rest.push(sample(0.3, 0.5, 0.0, Some((6.0, 1.0))));
+        let m = summarise(&rest, 0.05, None);
+        assert_eq!((m.stop_gap_m, m.standing_gap_m), (Some(7.9), Some(7.9)));
     }
 
     #[test]

@@ -38,7 +38,7 @@ fn f(v: f64) -> String {
 pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> Result<()> {
     let mut s = String::from(
         "case,group,scenario,ego_kmh,lead_decel_mps2,rear_driver,controller,seed,collision,\
-min_gap_m,front_zone_time_s,max_decel_mps2,rms_jerk_mps3,stop_gap_m,predictions_per_step,\
+min_gap_m,front_zone_time_s,max_decel_mps2,rms_jerk_mps3,stop_gap_m,standing_gap_m,predictions_per_step,\
 model_rows_per_step,compute_us_mean,compute_us_p99,rear_events,rear_events_warned_1p5s,\
 alert_onsets,false_warnings,duration_s\n",
     );
@@ -47,7 +47,7 @@ alert_onsets,false_warnings,duration_s\n",
         let warned = m.rear_lead_times_s.iter().filter(|&&t| t >= 1.5).count();
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.case.id,
             r.case.group.name(),
             r.case.scenario,
@@ -62,6 +62,7 @@ alert_onsets,false_warnings,duration_s\n",
             f(m.max_decel_mps2),
             f(m.rms_jerk_mps3),
             m.stop_gap_m.map(f).unwrap_or_default(),
+            m.standing_gap_m.map(f).unwrap_or_default(),
             f(m.predictions_per_step),
             f(m.model_rows_per_step),
             f(m.compute_us_mean),
@@ -92,12 +93,21 @@ pub struct ControlSummary {
     /// Stricter, per seed: episodes with a collision whose (case, seed) ACC/CA drove without
     /// one, whatever ACC/CA did on the case's other seeds.
     pub collisions_acc_clean: usize,
+    /// The other way round: episodes in which ACC/CA collided and this controller, on the
+    /// same (case, seed), did not.
+    pub acc_collisions_self_clean: usize,
     pub zone_time_s: f64,
     pub zone_time_vs_acc: f64,
     pub rms_jerk: f64,
     pub jerk_vs_acc: f64,
     pub max_decel: f64,
     pub min_gap: f64,
+    /// Mean closest gap to the standing lead (the stop distance).
+    pub standing_gap: f64,
+    /// Episodes with a standing lead, and those in which the ego came to rest behind it.
+    pub standing_episodes: usize,
+    pub rested_episodes: usize,
+    /// Mean gap at rest, over the episodes that came to rest.
     pub stop_gap: f64,
     pub predictions: f64,
     pub model_rows: f64,
@@ -161,8 +171,10 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
                 None => {}
             }
             if let Some(a) = acc.get(&(r.case.id.as_str(), r.seed)) {
-                if m.collision.is_some() && a.metrics.collision.is_none() {
-                    s.collisions_acc_clean += 1;
+                match (m.collision.is_some(), a.metrics.collision.is_some()) {
+                    (true, false) => s.collisions_acc_clean += 1,
+                    (false, true) => s.acc_collisions_self_clean += 1,
+                    _ => {}
                 }
                 zone_me += m.front_zone_time_s;
                 zone_acc += a.metrics.front_zone_time_s;
@@ -178,6 +190,15 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
         s.max_decel = mean(mine.iter().map(|r| r.metrics.max_decel_mps2));
         s.min_gap = mean(mine.iter().map(|r| r.metrics.min_gap_m));
         s.stop_gap = mean(mine.iter().filter_map(|r| r.metrics.stop_gap_m));
+        s.standing_gap = mean(mine.iter().filter_map(|r| r.metrics.standing_gap_m));
+        s.standing_episodes = mine
+            .iter()
+            .filter(|r| r.metrics.standing_gap_m.is_some())
+            .count();
+        s.rested_episodes = mine
+            .iter()
+            .filter(|r| r.metrics.stop_gap_m.is_some())
+            .count();
         s.predictions = mean(mine.iter().map(|r| r.metrics.predictions_per_step));
         s.model_rows = mean(mine.iter().map(|r| r.metrics.model_rows_per_step));
         s.compute_mean_us = mean(mine.iter().map(|r| r.metrics.compute_us_mean));
@@ -222,6 +243,15 @@ pub fn rear_summary(records: &[EpisodeRecord], kind: ControllerKind) -> RearSumm
     s
 }
 
+/// A mean with one decimal, or "–" when there was nothing to average.
+fn or_dash(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.1}")
+    } else {
+        "–".to_string()
+    }
+}
+
 fn met(ok: bool) -> &'static str {
     if ok {
         "**met**"
@@ -261,28 +291,38 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
         "## Control: paper scenarios and grid ({} control episodes per controller)\n",
         sum.values().next().map_or(0, |c| c.episodes)
     )?;
-    writeln!(s, "| controller | front coll. | rear coll. | coll. in cases where ACC/CA had none (cases) | coll. where ACC/CA's same seed had none | front-zone time s (mean) | zone time / ACC/CA | RMS jerk m/s³ | jerk / ACC/CA | max decel m/s² | min gap m | stop gap m | predictions/step | model rows/step | compute µs mean | compute µs p99 (max) |")?;
+    writeln!(s, "| controller | front coll. | rear coll. | coll. in cases where ACC/CA had none (cases) | per seed: coll. where ACC/CA had none / ACC/CA's where this had none | front-zone time s (mean) | zone time / ACC/CA | RMS jerk m/s³ | jerk / ACC/CA | max decel m/s² | min gap m | stop distance m | came to rest | gap at rest m | predictions/step | model rows/step | compute µs mean | compute µs p99 (max) |")?;
     writeln!(
         s,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for (k, c) in &sum {
         writeln!(
             s,
-            "| {} | {} | {} | {} ({}) | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0} | {:.0} | {:.1} | {:.1} |",
+            "| {} | {} | {} | {} ({}) | {} / {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {}/{} | {} | {:.0} | {:.0} | {:.1} | {:.1} |",
             k.name(), c.front_collisions, c.rear_collisions, c.collisions_in_acc_clean_cases,
-            c.acc_clean_cases, c.collisions_acc_clean, c.zone_time_s,
-            c.zone_time_vs_acc, c.rms_jerk, c.jerk_vs_acc, c.max_decel, c.min_gap, c.stop_gap,
+            c.acc_clean_cases, c.collisions_acc_clean, c.acc_collisions_self_clean, c.zone_time_s,
+            c.zone_time_vs_acc, c.rms_jerk, c.jerk_vs_acc, c.max_decel, c.min_gap,
+            c.standing_gap, c.rested_episodes, c.standing_episodes, or_dash(c.stop_gap),
             c.predictions, c.model_rows, c.compute_mean_us, c.compute_p99_us
         )?;
     }
+    writeln!(
+        s,
+        "\nStop distance: the closest gap to the lead while it stood (< 0.1 m/s), mean over the \
+         episodes with a standing lead; came to rest: those in which the ego fell below 0.1 m/s \
+         behind it (the others were still rolling slowly towards it when it drove off or the \
+         episode ended); gap at rest: mean over those. Collisions in cases where ACC/CA had \
+         none: over the cases (all seeds) without an ACC/CA collision, their number in \
+         brackets; per seed: the same (case, seed) compared, both ways."
+    )?;
 
     writeln!(
         s,
         "\n## Paper scenarios (100 km/h target, rear vehicle; mean over seeds)\n"
     )?;
-    writeln!(s, "| scenario | controller | collisions | min gap m | stop gap m | max decel m/s² | front-zone time s | RMS jerk m/s³ |")?;
-    writeln!(s, "|---|---|---|---|---|---|---|---|")?;
+    writeln!(s, "| scenario | controller | collisions | min gap m | stop distance m | came to rest | max decel m/s² | front-zone time s | RMS jerk m/s³ |")?;
+    writeln!(s, "|---|---|---|---|---|---|---|---|---|")?;
     for scen in ["emergency-stop", "follow-and-stop"] {
         for k in ControllerKind::ALL {
             let v: Vec<&EpisodeRecord> = records
@@ -296,12 +336,14 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             }
             writeln!(
                 s,
-                "| {scen} | {} | {}/{} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} |",
+                "| {scen} | {} | {}/{} | {:.1} | {:.1} | {}/{} | {:.2} | {:.2} | {:.2} |",
                 k.name(),
                 v.iter().filter(|r| r.metrics.collision.is_some()).count(),
                 v.len(),
                 mean(v.iter().map(|r| r.metrics.min_gap_m)),
-                mean(v.iter().filter_map(|r| r.metrics.stop_gap_m)),
+                mean(v.iter().filter_map(|r| r.metrics.standing_gap_m)),
+                v.iter().filter(|r| r.metrics.stop_gap_m.is_some()).count(),
+                v.len(),
                 mean(v.iter().map(|r| r.metrics.max_decel_mps2)),
                 mean(v.iter().map(|r| r.metrics.front_zone_time_s)),
                 mean(v.iter().map(|r| r.metrics.rms_jerk_mps3)),
@@ -376,12 +418,13 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
         };
         writeln!(
             s,
-            "- {}: 0 collisions on every case where ACC/CA has none — {} ({} in the {} cases where ACC/CA had none on any seed; per seed, stricter: {} episodes with a collision where ACC/CA's same seed had none); front-zone time ≤ 1.2× ACC/CA — {} ({:.2}×); RMS jerk ≤ ACC/CA — {} ({:.2}×)",
+            "- {}: 0 collisions on every case where ACC/CA has none — {} ({} in the {} cases where ACC/CA had none on any seed; per seed, stricter: {} episode(s) with a collision where ACC/CA's same seed had none, {} the other way round); front-zone time ≤ 1.2× ACC/CA — {} ({:.2}×); RMS jerk ≤ ACC/CA — {} ({:.2}×)",
             k.name(),
             met(c.acc_clean_cases > 0 && c.collisions_in_acc_clean_cases == 0),
             c.collisions_in_acc_clean_cases,
             c.acc_clean_cases,
             c.collisions_acc_clean,
+            c.acc_collisions_self_clean,
             met(c.zone_time_vs_acc <= 1.2),
             c.zone_time_vs_acc,
             met(c.jerk_vs_acc <= 1.0),
@@ -481,6 +524,7 @@ mod tests {
         assert_eq!(rule.acc_clean_cases, 2);
         assert_eq!(rule.collisions_in_acc_clean_cases, 1);
         assert_eq!(rule.collisions_acc_clean, 2);
+        assert_eq!(rule.acc_collisions_self_clean, 1);
         let acc = &sum[&AccCa];
         assert_eq!(
             (acc.acc_clean_cases, acc.collisions_in_acc_clean_cases),
