@@ -193,6 +193,16 @@ impl PassBench<'_> {
         black_box(self.pass.result());
     }
 
+    /// The box pass over a cloud of no points from the same sensor: what a pass costs
+    /// whatever the points (box lengths, kernel, validation, nearest-object selection).
+    fn run_empty_pass(&mut self) {
+        let mut view = cloud_view(self.kind, &self.iso, self.cloud);
+        (view.x, view.y, view.z, view.radial_velocity) = (&[], &[], &[], &[]);
+        self.pass.begin(20.0, 15.0);
+        let _ = self.pass.add_cloud(black_box(&view));
+        black_box(self.pass.result());
+    }
+
     /// The perception tick: the box pass plus both trackers.
     fn run_perception(&mut self) {
         let view = cloud_view(self.kind, &self.iso, self.cloud);
@@ -242,7 +252,9 @@ fn pass_vs_memcpy(
     };
     // Tiny clouds: time a batch of calls so the clock's own cost does not dominate.
     let batch = if n < 1024 { 64 } else { 1 };
-    let (mut h_pass, mut h_perc, mut h_copy, mut h_dec, mut h_feat) = (
+    let small = n < 1024;
+    let (mut h_pass, mut h_perc, mut h_copy, mut h_dec, mut h_feat, mut h_empty) = (
+        ns_histogram(),
         ns_histogram(),
         ns_histogram(),
         ns_histogram(),
@@ -283,7 +295,19 @@ fn pass_vs_memcpy(
             black_box(&features);
         }
         let f = t.elapsed().as_nanos() as i64 / batch as i64;
+        let e = if small {
+            let t = Instant::now();
+            for _ in 0..batch {
+                b.run_empty_pass();
+            }
+            t.elapsed().as_nanos() as i64 / batch as i64
+        } else {
+            0
+        };
         if i >= warm {
+            if small {
+                record(&mut h_empty, e);
+            }
             record(&mut h_copy, c);
             record(&mut h_pass, p);
             record(&mut h_perc, q);
@@ -313,6 +337,20 @@ fn pass_vs_memcpy(
         &c,
         Some(2.0),
     ));
+    if small {
+        // The part of the pass that does not depend on the points, against the same memcpy.
+        let name = format!("box pass over an empty cloud (fixed cost), {label} sensor");
+        stages.push(StageResult {
+            name: name.clone(),
+            ns: pct(&h_empty),
+        });
+        ratios.push(Ratio::of(
+            format!("box pass over 0 pts / memcpy, {label}"),
+            &pct(&h_empty),
+            &c,
+            None,
+        ));
+    }
     ratios.push(Ratio::of(
         format!("perception tick / memcpy, {label}"),
         &pct(&h_perc),
