@@ -22,10 +22,19 @@ fn read_csv(path: &std::path::Path) -> Vec<std::collections::HashMap<String, Str
         .collect();
     lines
         .map(|l| {
+            let fields: Vec<&str> = l.split(',').collect();
+            assert_eq!(
+                fields.len(),
+                header.len(),
+                "{}: a row with {} fields under a header of {}: {l}",
+                path.display(),
+                fields.len(),
+                header.len()
+            );
             header
                 .iter()
                 .cloned()
-                .zip(l.split(',').map(str::to_string))
+                .zip(fields.into_iter().map(str::to_string))
                 .collect()
         })
         .collect()
@@ -92,11 +101,18 @@ fn reduced_grid_has_no_collisions_for_gvf_rule_and_acc_ca() {
         ));
         let ticks = read_csv(&path);
         let duration_s: f64 = r["duration_s"].parse().unwrap();
+        // Every tick of the episode, the last one at its end (state after each 50 ms step).
+        assert_eq!(
+            ticks.len(),
+            (duration_s / 0.05).round() as usize,
+            "{}: ticks for {duration_s} s",
+            path.display()
+        );
+        let last_t: f64 = ticks[ticks.len() - 1]["t_s"].parse().unwrap();
         assert!(
-            (ticks.len() as f64 - duration_s / 0.05).abs() <= 2.0,
-            "{}: {} ticks for {duration_s} s",
-            path.display(),
-            ticks.len()
+            (last_t - duration_s).abs() < 1e-6,
+            "{}: last tick at {last_t} s, episode {duration_s} s",
+            path.display()
         );
         if r["controller"].starts_with("gvf-") {
             let p: f64 = ticks[0]["front_prediction"].parse().unwrap();

@@ -1,7 +1,8 @@
 //! `gvf-tools experiments --out DIR`: every controller on the paper's two
 //! scenarios, the speed × lead-deceleration × rear-driver grid, rear-approach
 //! runs and long stop-and-go / random drives; writes `episodes.csv`,
-//! `results.md` and the Fig. 4 plots (`fig4.png`, `fig4.svg`).
+//! `results.md` and the Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
+//! only the named cases; `--trace` writes every episode's ticks to `traces/`.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -299,11 +299,11 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
     for (k, c) in &sum {
         writeln!(
             s,
-            "| {} | {} | {} | {} ({}) | {} / {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {}/{} | {} | {:.0} | {:.0} | {:.1} | {:.1} |",
+            "| {} | {} | {} | {} ({}) | {} / {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {} | {}/{} | {} | {:.0} | {:.0} | {:.1} | {:.1} |",
             k.name(), c.front_collisions, c.rear_collisions, c.collisions_in_acc_clean_cases,
             c.acc_clean_cases, c.collisions_acc_clean, c.acc_collisions_self_clean, c.zone_time_s,
             c.zone_time_vs_acc, c.rms_jerk, c.jerk_vs_acc, c.max_decel, c.min_gap,
-            c.standing_gap, c.rested_episodes, c.standing_episodes, or_dash(c.stop_gap),
+            or_dash(c.standing_gap), c.rested_episodes, c.standing_episodes, or_dash(c.stop_gap),
             c.predictions, c.model_rows, c.compute_mean_us, c.compute_p99_us
         )?;
     }
@@ -336,12 +336,12 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             }
             writeln!(
                 s,
-                "| {scen} | {} | {}/{} | {:.1} | {:.1} | {}/{} | {:.2} | {:.2} | {:.2} |",
+                "| {scen} | {} | {}/{} | {:.1} | {} | {}/{} | {:.2} | {:.2} | {:.2} |",
                 k.name(),
                 v.iter().filter(|r| r.metrics.collision.is_some()).count(),
                 v.len(),
                 mean(v.iter().map(|r| r.metrics.min_gap_m)),
-                mean(v.iter().filter_map(|r| r.metrics.standing_gap_m)),
+                or_dash(mean(v.iter().filter_map(|r| r.metrics.standing_gap_m))),
                 v.iter().filter(|r| r.metrics.stop_gap_m.is_some()).count(),
                 v.len(),
                 mean(v.iter().map(|r| r.metrics.max_decel_mps2)),
