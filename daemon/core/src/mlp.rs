@@ -1,13 +1,17 @@
-//! The GVF network's forward pass in plain Rust, and its weights read from the shipped ONNX
+//! The GVF network's forward pass in Rust (nalgebra), and its weights read from the shipped ONNX
 //! graph (`Gemm(transB=1)` + `Relu` per hidden layer, `Gemm` + `Sigmoid` head, as
 //! `gvf_train`'s exporter writes it).
 //!
 //! The daemon's `native` inference engine runs this instead of an ONNX Runtime session (after
 //! checking at load that both give the same predictions); the benchmarks time it as the floor
 //! of a batch-1 inference; the trainer reads its exported files back through
-//! [`layers_from_onnx`]. [`Mlp::forward`] uses only buffers allocated in [`Mlp::new`].
+//! [`layers_from_onnx`]. [`Mlp::forward`] uses only buffers allocated in [`Mlp::new`]; each
+//! layer is one nalgebra `gemv` (column-major weights, so the products run as vectorised
+//! column updates rather than one sequential dot-product chain per output).
 
 use std::collections::HashMap;
+
+use nalgebra::{DMatrix, DVector};
 
 use onnx_protobuf::{Message, ModelProto, TensorProto};
 
@@ -45,8 +49,10 @@ fn unsupported(msg: impl Into<String>) -> MlpError {
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<LayerWeights>,
-    a: Vec<f32>,
-    b: Vec<f32>,
+    /// Each layer's `[out, in]` weights as a (column-major) nalgebra matrix.
+    weights: Vec<DMatrix<f32>>,
+    a: DVector<f32>,
+    b: DVector<f32>,
 }
 
 impl Mlp {
@@ -84,10 +90,15 @@ impl Mlp {
             .map(|l| l.out_dim.max(l.in_dim))
             .max()
             .unwrap_or(1);
+        let weights = layers
+            .iter()
+            .map(|l| DMatrix::from_row_slice(l.out_dim, l.in_dim, &l.weight))
+            .collect();
         Ok(Self {
             layers,
-            a: vec![0.0; width],
-            b: vec![0.0; width],
+            weights,
+            a: DVector::zeros(width),
+            b: DVector::zeros(width),
         })
     }
 
@@ -115,31 +126,39 @@ impl Mlp {
         let h = self.outputs();
         assert!(input.len() >= rows * f && out.len() >= rows * h);
         let last = self.layers.len() - 1;
+        let Self {
+            layers,
+            weights,
+            a,
+            b,
+        } = self;
         for r in 0..rows {
-            self.a[..f].copy_from_slice(&input[r * f..(r + 1) * f]);
-            for (k, l) in self.layers.iter().enumerate() {
-                let (x, y) = (&self.a[..l.in_dim], &mut self.b[..l.out_dim]);
-                for ((yo, w), &bias) in y
-                    .iter_mut()
-                    .zip(l.weight.chunks_exact(l.in_dim))
-                    .zip(&l.bias)
+            a.as_mut_slice()[..f].copy_from_slice(&input[r * f..(r + 1) * f]);
+            for (k, (l, w)) in layers.iter().zip(weights.iter()).enumerate() {
                 {
-                    let s = w.iter().zip(x).fold(bias, |s, (wi, xi)| s + wi * xi);
-                    // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so the
-                    // caller sees a non-finite prediction instead of a made-up one. (The daemon's
-                    // features never hold NaN: normalisation maps non-finite values to 0. Both
-                    // engines are tested to carry a NaN input to the output.)
-                    *yo = if k == last {
-                        1.0 / (1.0 + (-s).exp())
-                    } else if s < 0.0 {
+                    let x = a.rows(0, l.in_dim);
+                    let mut y = b.rows_mut(0, l.out_dim);
+                    y.copy_from_slice(&l.bias);
+                    // y = W·x + bias. With β = 1 a NaN in x or in y reaches y (nalgebra skips
+                    // the old y only for β = 0).
+                    y.gemv(1.0, w, &x, 1.0);
+                }
+                for s in &mut b.as_mut_slice()[..l.out_dim] {
+                    // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so
+                    // the caller sees a non-finite prediction instead of a made-up one. (The
+                    // daemon's features never hold NaN: normalisation maps non-finite values
+                    // to 0. Both engines are tested to carry a NaN input to the output.)
+                    *s = if k == last {
+                        1.0 / (1.0 + (-*s).exp())
+                    } else if *s < 0.0 {
                         0.0
                     } else {
-                        s
+                        *s
                     };
                 }
-                std::mem::swap(&mut self.a, &mut self.b);
+                std::mem::swap(a, b);
             }
-            out[r * h..(r + 1) * h].copy_from_slice(&self.a[..h]);
+            out[r * h..(r + 1) * h].copy_from_slice(&a.as_slice()[..h]);
         }
     }
 }

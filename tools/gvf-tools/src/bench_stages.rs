@@ -2,13 +2,15 @@
 //! so that both sides see the same machine state:
 //! - box pass (gvf_core `PointPass`: transform, both safety boxes, corridor nearest) over
 //!   131,072 and 64 points of recorded clouds vs a memcpy of the same x/y/z bytes, and the
-//!   perception tick around it (the pass plus the two trackers);
+//!   perception tick around it (the pass plus the two trackers); for the small cloud also the
+//!   pass over an empty cloud from the same sensor, the part of its cost the points do not
+//!   set;
 //! - `point_cloud_t` decode of the same clouds (the receive thread's work);
 //! - features (gvf_core `FeatureBuilder`);
 //! - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is
 //!   the batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a
-//!   native forward pass of the same weights (`gvf_core::mlp::Mlp`, plain Rust loops over the
-//!   layers read back from the ONNX file; the daemon's `native` engine runs the same code);
+//!   native forward pass of the same weights (`gvf_core::mlp::Mlp`, one nalgebra `gemv` per
+//!   layer read back from the ONNX file; the daemon's `native` engine runs the same code);
 //! - controller (rule, Alg. 3), supervisor and rear alert.
 //!
 //! Sub-µs stages are timed in batches of calls (the clock costs ~20 ns); per-call values are
@@ -339,9 +341,8 @@ fn pass_vs_memcpy(
     ));
     if small {
         // The part of the pass that does not depend on the points, against the same memcpy.
-        let name = format!("box pass over an empty cloud (fixed cost), {label} sensor");
         stages.push(StageResult {
-            name: name.clone(),
+            name: format!("box pass 0 pts (fixed cost; the {label} cloud's sensor)"),
             ns: pct(&h_empty),
         });
         ratios.push(Ratio::of(
