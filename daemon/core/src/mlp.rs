@@ -45,12 +45,19 @@ fn unsupported(msg: impl Into<String>) -> MlpError {
     MlpError::Unsupported(msg.into())
 }
 
+/// One layer as [`Mlp::forward`] runs it.
+#[derive(Debug, Clone)]
+struct Layer {
+    /// `[out, in]` weights as a (column-major) nalgebra matrix.
+    weight: DMatrix<f32>,
+    /// `[out]`.
+    bias: Vec<f32>,
+}
+
 /// A ReLU MLP with a sigmoid head, with its two scratch vectors allocated up front.
 #[derive(Debug, Clone)]
 pub struct Mlp {
-    layers: Vec<LayerWeights>,
-    /// Each layer's `[out, in]` weights as a (column-major) nalgebra matrix.
-    weights: Vec<DMatrix<f32>>,
+    layers: Vec<Layer>,
     a: DVector<f32>,
     b: DVector<f32>,
 }
@@ -90,31 +97,28 @@ impl Mlp {
             .map(|l| l.out_dim.max(l.in_dim))
             .max()
             .unwrap_or(1);
-        let weights = layers
-            .iter()
-            .map(|l| DMatrix::from_row_slice(l.out_dim, l.in_dim, &l.weight))
+        let layers = layers
+            .into_iter()
+            .map(|l| Layer {
+                weight: DMatrix::from_row_slice(l.out_dim, l.in_dim, &l.weight),
+                bias: l.bias,
+            })
             .collect();
         Ok(Self {
             layers,
-            weights,
             a: DVector::zeros(width),
             b: DVector::zeros(width),
         })
     }
 
-    /// The layers, input to output.
-    pub fn layers(&self) -> &[LayerWeights] {
-        &self.layers
-    }
-
     /// Input width F.
     pub fn inputs(&self) -> usize {
-        self.layers[0].in_dim
+        self.layers[0].weight.ncols()
     }
 
     /// Output width H.
     pub fn outputs(&self) -> usize {
-        self.layers[self.layers.len() - 1].out_dim
+        self.layers[self.layers.len() - 1].weight.nrows()
     }
 
     /// Forward `rows` rows of `input` (row-major `[rows, F]`) into `out` (`[rows, H]`).
@@ -126,24 +130,20 @@ impl Mlp {
         let h = self.outputs();
         assert!(input.len() >= rows * f && out.len() >= rows * h);
         let last = self.layers.len() - 1;
-        let Self {
-            layers,
-            weights,
-            a,
-            b,
-        } = self;
+        let Self { layers, a, b } = self;
         for r in 0..rows {
             a.as_mut_slice()[..f].copy_from_slice(&input[r * f..(r + 1) * f]);
-            for (k, (l, w)) in layers.iter().zip(weights.iter()).enumerate() {
+            for (k, l) in layers.iter().enumerate() {
+                let (n_in, n_out) = (l.weight.ncols(), l.weight.nrows());
                 {
-                    let x = a.rows(0, l.in_dim);
-                    let mut y = b.rows_mut(0, l.out_dim);
+                    let x = a.rows(0, n_in);
+                    let mut y = b.rows_mut(0, n_out);
                     y.copy_from_slice(&l.bias);
                     // y = W·x + bias. With β = 1 a NaN in x or in y reaches y (nalgebra skips
                     // the old y only for β = 0).
-                    y.gemv(1.0, w, &x, 1.0);
+                    y.gemv(1.0, &l.weight, &x, 1.0);
                 }
-                for s in &mut b.as_mut_slice()[..l.out_dim] {
+                for s in &mut b.as_mut_slice()[..n_out] {
                     // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so
                     // the caller sees a non-finite prediction instead of a made-up one. (The
                     // daemon's features never hold NaN: normalisation maps non-finite values
