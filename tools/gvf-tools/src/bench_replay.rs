@@ -66,14 +66,9 @@ fn run_with_rusage(mut cmd: Command) -> Result<(bool, u64, f64)> {
 
 /// Read `log` once, discarding the bytes, so that the timed replay finds it in the page cache.
 fn warm_page_cache(log: &Path) -> Result<()> {
-    use std::io::Read;
     let mut f = std::fs::File::open(log).with_context(|| format!("opening {}", log.display()))?;
-    let mut buf = vec![0u8; 8 << 20];
-    while f
-        .read(&mut buf)
-        .with_context(|| format!("reading {}", log.display()))?
-        > 0
-    {}
+    std::io::copy(&mut f, &mut std::io::sink())
+        .with_context(|| format!("reading {}", log.display()))?;
     Ok(())
 }
 

@@ -253,8 +253,8 @@ fn pass_vs_memcpy(
         accel_mps2: 0.0,
     };
     // Tiny clouds: time a batch of calls so the clock's own cost does not dominate.
-    let batch = if n < 1024 { 64 } else { 1 };
     let small = n < 1024;
+    let batch = if small { 64 } else { 1 };
     let (mut h_pass, mut h_perc, mut h_copy, mut h_dec, mut h_feat, mut h_empty) = (
         ns_histogram(),
         ns_histogram(),

@@ -158,13 +158,13 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
         let (mut zone_me, mut zone_acc, mut jerk_me, mut jerk_acc) = (0.0, 0.0, 0.0, 0.0);
         let mut clean_cases = std::collections::BTreeSet::new();
         for r in &mine {
+            let m = &r.metrics;
             if acc_case_collided.get(r.case.id.as_str()) == Some(&false) {
                 clean_cases.insert(r.case.id.as_str());
-                if r.metrics.collision.is_some() {
+                if m.collision.is_some() {
                     s.collisions_in_acc_clean_cases += 1;
                 }
             }
-            let m = &r.metrics;
             match m.collision {
                 Some("front") => s.front_collisions += 1,
                 Some(_) => s.rear_collisions += 1,
