@@ -41,9 +41,23 @@ pub struct LatchCounts {
     pub points_nonfinite: u64,
 }
 
-/// The latch stage's per-tick output.
+/// The latched ego state.
+#[derive(Debug, Clone, Default)]
+pub struct LatchedEgo {
+    /// The state.
+    pub ego: EgoState,
+    /// Receive time, µs.
+    pub recv_us: i64,
+}
+
+/// The latch stage's output: what the later stages of the tick read. It is also the hold: the
+/// latch updates it in place each tick, so a stream with nothing new keeps its last message.
 #[derive(Debug, Clone, Default)]
 pub struct LatchOutput {
+    /// The latest usable cloud of each configured sensor (`None` until it first reports).
+    pub clouds: Vec<Option<LatchedCloud>>,
+    /// The latest usable ego state (`None` until the vehicle is heard).
+    pub ego: Option<LatchedEgo>,
     /// Age of the stalest configured sensor, µs (`None` if one never reported).
     pub oldest_sensor_age_us: Option<i64>,
     /// Age of the ego state, µs (`None` if none).
@@ -72,8 +86,7 @@ pub struct Latch {
     /// Messages waiting for a later tick: one queue per sensor, then the ego state's.
     pending: Vec<VecDeque<InputMsg>>,
     pending_capacity: usize,
-    clouds: Vec<Option<LatchedCloud>>,
-    ego: Option<(EgoState, i64)>,
+    num_sensors: usize,
     future_tolerance_us: i64,
     counts: LatchCounts,
     dropped: u64,
@@ -89,8 +102,7 @@ impl Latch {
                 .map(|_| VecDeque::with_capacity(pending_capacity.max(1)))
                 .collect(),
             pending_capacity: pending_capacity.max(1),
-            clouds: vec![None; num_sensors],
-            ego: None,
+            num_sensors,
             future_tolerance_us,
             counts: LatchCounts::default(),
             dropped: 0,
@@ -115,7 +127,7 @@ impl Latch {
     pub fn push(&mut self, msg: InputMsg) {
         let stream = match &msg {
             InputMsg::Cloud { sensor, .. } => *sensor,
-            InputMsg::Ego { .. } => self.clouds.len(),
+            InputMsg::Ego { .. } => self.num_sensors,
         };
         let Some(queue) = self.pending.get_mut(stream) else {
             if let InputMsg::Cloud { cloud, .. } = msg {
@@ -145,19 +157,13 @@ impl Latch {
         self.counts
     }
 
-    /// The latched clouds, by configured sensor.
-    pub fn clouds(&self) -> &[Option<LatchedCloud>] {
-        &self.clouds
-    }
-
-    /// The latched ego state and its receive time.
-    pub fn ego(&self) -> Option<&(EgoState, i64)> {
-        self.ego.as_ref()
-    }
-
-    /// Take every waiting message received at or before `now_us`, latch the usable ones, and
-    /// report ages at `now_us`.
+    /// Take every waiting message received at or before `now_us`, latch the usable ones into
+    /// `out` (the previous tick's output: the hold), and report ages at `now_us`.
     pub fn process(&mut self, now_us: i64, out: &mut LatchOutput) {
+        if out.clouds.len() != self.num_sensors {
+            // First tick (or an output made elsewhere): one slot per configured sensor.
+            out.clouds.resize_with(self.num_sensors, || None);
+        }
         out.latched_recv_us.clear();
         out.taken_raw.clear();
         let horizon = now_us.saturating_add(self.future_tolerance_us);
@@ -172,14 +178,11 @@ impl Latch {
                 self.latch_one(msg, now_us, horizon, out);
             }
         }
-        out.oldest_sensor_age_us = self.clouds.iter().try_fold(0i64, |acc, c| {
+        out.oldest_sensor_age_us = out.clouds.iter().try_fold(0i64, |acc, c| {
             c.as_ref()
                 .map(|l| acc.max(now_us.saturating_sub(l.recv_us)))
         });
-        out.ego_age_us = self
-            .ego
-            .as_ref()
-            .map(|(_, recv)| now_us.saturating_sub(*recv));
+        out.ego_age_us = out.ego.as_ref().map(|l| now_us.saturating_sub(l.recv_us));
     }
 
     /// Latch one message taken from its queue, or count it stale or future and let it go.
@@ -200,7 +203,7 @@ impl Latch {
                         data,
                     });
                 }
-                let Some(slot) = self.clouds.get_mut(sensor) else {
+                let Some(slot) = out.clouds.get_mut(sensor) else {
                     self.recycle(cloud);
                     return;
                 };
@@ -237,15 +240,15 @@ impl Latch {
                 }
                 if ego.utime > horizon {
                     self.counts.future += 1;
-                } else if self
+                } else if out
                     .ego
                     .as_ref()
-                    .is_some_and(|(l, _)| l.utime <= now_us && ego.utime <= l.utime)
+                    .is_some_and(|l| l.ego.utime <= now_us && ego.utime <= l.ego.utime)
                 {
                     self.counts.stale += 1;
                 } else {
                     out.latched_recv_us.push(recv_us);
-                    self.ego = Some((ego, recv_us));
+                    out.ego = Some(LatchedEgo { ego, recv_us });
                 }
             }
         }
@@ -320,8 +323,8 @@ mod tests {
         l.process(10_000, &mut out);
         assert_eq!(l.counts().stale, 2);
         assert_eq!(l.counts().future, 1);
-        assert_eq!(l.ego().unwrap().0.utime, 300);
-        assert_eq!(l.clouds()[0].as_ref().unwrap().recv_us, 1_000);
+        assert_eq!(out.ego.as_ref().unwrap().ego.utime, 300);
+        assert_eq!(out.clouds[0].as_ref().unwrap().recv_us, 1_000);
     }
 
     #[test]
@@ -334,7 +337,7 @@ mod tests {
         l.push(cloud_msg(0, 300, 2_000)); // replaces the first
         l.push(cloud_msg(0, 250, 3_000)); // stale: older than the latched one
         l.process(10_000, &mut out);
-        assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 300);
+        assert_eq!(out.clouds[0].as_ref().unwrap().cloud.utime, 300);
         assert_eq!(pool.len(), 2, "the replaced and the stale cloud");
         l.push(cloud_msg(0, 400, 20_000));
         l.push(cloud_msg(0, 500, 20_001));
@@ -358,7 +361,7 @@ mod tests {
         l.push(cloud_msg(0, 1_040_000, 1_045_000)); // genuine, older stamp than the forgery
         l.process(1_050_000, &mut out);
         assert_eq!(l.counts().stale, 0);
-        assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 1_040_000);
+        assert_eq!(out.clouds[0].as_ref().unwrap().cloud.utime, 1_040_000);
     }
 
     #[test]
@@ -371,8 +374,8 @@ mod tests {
         }
         assert_eq!(l.dropped(), 7);
         l.process(10_000, &mut out);
-        assert_eq!(l.clouds()[0].as_ref().unwrap().cloud.utime, 100);
-        assert_eq!(l.clouds()[1].as_ref().unwrap().cloud.utime, 209);
+        assert_eq!(out.clouds[0].as_ref().unwrap().cloud.utime, 100);
+        assert_eq!(out.clouds[1].as_ref().unwrap().cloud.utime, 209);
     }
 
     #[test]
@@ -384,7 +387,7 @@ mod tests {
         assert_eq!(l.dropped(), 2);
         let mut out = LatchOutput::default();
         l.process(2_000_000, &mut out);
-        assert_eq!(l.ego().unwrap().0.utime, 4);
+        assert_eq!(out.ego.as_ref().unwrap().ego.utime, 4);
         assert_eq!(out.latched_recv_us.len(), 3);
     }
 }

@@ -36,6 +36,7 @@ pub mod sink;
 pub mod socket_drops;
 pub mod stop;
 pub mod telemetry;
+pub mod tick_loop;
 
 pub use config::Config;
 pub use error::DaemonError;

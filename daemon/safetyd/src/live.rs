@@ -1,14 +1,11 @@
-//! Live mode: the receive thread on LCM, the fixed-rate tick loop on absolute CLOCK_MONOTONIC
-//! deadlines ([`TickLoop`], shared with the loop benchmark), `monitor_stats_t` every stats
-//! period, and a prompt stop on SIGINT/SIGTERM: the stop request wakes a tick that waits for
-//! its deadline, and the receive thread is given at most [`RECEIVER_JOIN_TIMEOUT`].
+//! Live mode: the receive thread on LCM feeding the hand-over queues, drained by the
+//! [`TickLoop`] on absolute CLOCK_MONOTONIC deadlines; a prompt stop on SIGINT/SIGTERM (the
+//! receive thread is given at most [`RECEIVER_JOIN_TIMEOUT`]).
 
 use std::path::Path;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-
-use msg_types::{LcmMessage, MonitorStats};
 
 use crate::bus::{spawn_receiver, HandOver, LcmSink};
 use crate::clock::{Clock, MonotonicClock};
@@ -16,13 +13,13 @@ use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{InputCounters, InputCounts, InputDecoder};
 use crate::lcm_witness::{udpm_endpoint, Witness};
-use crate::monitor::fill_monitor_stats;
-use crate::pipeline::{Models, Pipeline, TickContext, TickCounts};
+use crate::pipeline::{Models, Pipeline, TickCounts};
 use crate::record::{RecordSummary, RecordingSink};
-use crate::schedule::Schedule;
+use crate::schedule::TickStart;
 use crate::sink::OutputSink;
 use crate::stop::StopSignal;
 use crate::telemetry::Telemetry;
+use crate::tick_loop::{InputSource, RealTime, Slot, TickLoop};
 
 /// What a finished run reports.
 #[derive(Debug)]
@@ -68,126 +65,50 @@ pub fn check_bus_policy(url: &str, config: &Config) -> Result<(), DaemonError> {
 /// (it is then mid-callback on a large message; the process exits anyway).
 pub const RECEIVER_JOIN_TIMEOUT: Duration = Duration::from_millis(100);
 
-/// What the tick loop counted.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LoopTotals {
-    /// Deadline misses (late starts and skipped slots), as [`Schedule::misses`].
-    pub deadline_misses: u64,
-    /// Ticks whose compute ran past the end of their own slot.
-    pub overruns: u64,
+/// The live loop's input: the hand-over queues the receive thread fills, drained at the top
+/// of each tick. Also feeds the loop benchmark (which fills the hand-over from a log).
+pub struct HandOverSource<'a> {
+    handover: &'a HandOver,
+    /// The last tick that drained the hand-over: a message that reached it only afterwards is
+    /// stamped after that tick (`InputMsg::stamp_after`), so whichever tick takes a message, a
+    /// replay of the record gives it to the same one.
+    drained_at_us: i64,
+    end_us: Option<i64>,
 }
 
-/// The tick side of a live run: one thread, absolute deadlines, the clock read once per tick,
-/// inputs drained from the hand-over, `monitor_stats_t` every stats period. Shared by
-/// [`run_live`] and the loop benchmark (which feeds the hand-over from a log instead of LCM).
-pub struct TickLoop<'a> {
-    /// The validated configuration.
-    pub config: &'a Config,
-    /// The stages.
-    pub pipeline: &'a mut Pipeline,
-    /// Inputs from the receive side.
-    pub handover: &'a HandOver,
-    /// Receive-side counters (for `monitor_stats_t`).
-    pub counters: &'a InputCounters,
-    /// The tick clock.
-    pub clock: &'a dyn Clock,
-    /// Ends the loop; wakes a tick waiting for its deadline.
-    pub stop: &'a StopSignal,
-}
-
-impl TickLoop<'_> {
-    /// Tick from `start_us` (on the period grid) until a stop request, or until the first tick
+impl<'a> HandOverSource<'a> {
+    /// Drain `handover` for a loop whose first tick is due at `start_us`, until the first tick
     /// due at or after `end_us`.
-    pub fn run(
-        &mut self,
+    pub fn new(
+        handover: &'a HandOver,
+        config: &Config,
         start_us: i64,
         end_us: Option<i64>,
-        sink: &mut dyn OutputSink,
-        telemetry: &mut Telemetry,
-    ) -> LoopTotals {
-        let config = self.config;
-        let period_us = config.period_us();
-        let late_us = (config.tick.late_threshold_ms * 1e3).round() as i64;
-        let mut schedule = Schedule::new(start_us, period_us, 0, late_us);
-        let stats_period_us = (config.telemetry.stats_period_s * 1e6).round() as i64;
-        let mut next_stats_us = start_us + stats_period_us;
-        let mut stats = MonitorStats::default();
-        let mut stats_buf = Vec::with_capacity(256);
-        let mut overruns = 0;
-        // The last tick that drained the hand-over: a message that reached it only afterwards
-        // is stamped after that tick (`InputMsg::stamp_after`), so whichever tick takes a
-        // message, a replay of the record gives it to the same one.
-        let mut drained_at_us = start_us - period_us;
-        let warm_up_lead_us = (config.tick.warm_up_lead_ms * 1e3).round() as i64;
-        let spin_lead_us = config.spin_lead_us();
-        loop {
-            if warm_up_lead_us > 0 {
-                // Timing only: this clock read decides when to warm the caches, never an output.
-                let warm_at_us = schedule.next_deadline_us() - warm_up_lead_us;
-                if self.clock.now_us() < warm_at_us {
-                    if self.clock.sleep_until_us_or_stop(warm_at_us, self.stop) {
-                        break;
-                    }
-                    self.pipeline.warm_up();
-                }
-            }
-            if spin_lead_us > 0 {
-                // Timing only, like the warm-up: sleep to the last stretch, then spin to the
-                // deadline so the tick starts on a thread that is already running.
-                let deadline_us = schedule.next_deadline_us();
-                let spin_at_us = deadline_us - spin_lead_us;
-                if self.clock.now_us() < spin_at_us
-                    && self.clock.sleep_until_us_or_stop(spin_at_us, self.stop)
-                {
-                    break;
-                }
-                self.clock.spin_until_us(deadline_us);
-            }
-            let Some(start) = schedule.wait_or_stop(self.clock, self.stop) else {
-                break;
-            };
-            if end_us.is_some_and(|end| start.scheduled_us >= end) {
-                break;
-            }
-            telemetry.record_jitter(start.actual_us - start.scheduled_us);
-            for mut msg in self.handover.drain() {
-                msg.stamp_after(drained_at_us);
-                self.pipeline.push_input(msg);
-            }
-            drained_at_us = start.scheduled_us;
-            let ctx = TickContext {
-                tick: start.tick,
-                now_us: start.scheduled_us,
-            };
-            self.pipeline.tick(&ctx, sink, Some(self.clock), telemetry);
-            let done_us = self.clock.now_us();
-            telemetry.record_tick_compute(done_us - start.actual_us);
-            if done_us > start.scheduled_us + period_us {
-                overruns += 1;
-            }
-            if start.missed > 0 {
-                tracing::debug!(missed = start.missed, tick = start.tick, "deadline miss");
-            }
-            if ctx.now_us >= next_stats_us {
-                next_stats_us +=
-                    stats_period_us * ((ctx.now_us - next_stats_us) / stats_period_us + 1);
-                fill_monitor_stats(
-                    ctx.now_us,
-                    &self.counters.snapshot(),
-                    &self.pipeline.counts(),
-                    schedule.misses(),
-                    telemetry.take_interval(),
-                    &mut stats,
-                );
-                stats_buf.clear();
-                stats.encode_into(&mut stats_buf);
-                let _ = sink.publish(ctx.now_us, &config.bus.monitor_stats_channel, &stats_buf);
-            }
+    ) -> Self {
+        Self {
+            handover,
+            drained_at_us: start_us - config.period_us(),
+            end_us,
         }
-        LoopTotals {
-            deadline_misses: schedule.misses(),
-            overruns,
+    }
+}
+
+impl InputSource for HandOverSource<'_> {
+    fn slot(&mut self, start: &TickStart) -> Slot {
+        if self.end_us.is_some_and(|end| start.scheduled_us >= end) {
+            Slot::End
+        } else {
+            Slot::Run
         }
+    }
+
+    fn feed(&mut self, now_us: i64, pipeline: &mut Pipeline) -> Result<(), DaemonError> {
+        for mut msg in self.handover.drain() {
+            msg.stamp_after(self.drained_at_us);
+            pipeline.push_input(msg);
+        }
+        self.drained_at_us = now_us;
+        Ok(())
     }
 }
 
@@ -242,15 +163,17 @@ pub fn run_live(
         url = %crate::bus::current_url(),
         "ticking"
     );
+    let mut source = HandOverSource::new(&handover, config, start_us, None);
     let totals = TickLoop {
         config,
         pipeline: &mut pipeline,
-        handover: &handover,
-        counters: &counters,
         clock: &*clock,
         stop: &stop,
+        real_time: Some(RealTime {
+            counters: &counters,
+        }),
     }
-    .run(start_us, None, sink.as_dyn(), &mut telemetry);
+    .run(start_us, 0, &mut source, sink.as_dyn(), &mut telemetry)?;
     stop.request();
     join_bounded(receiver, RECEIVER_JOIN_TIMEOUT);
     witness_stop.request();

@@ -11,7 +11,7 @@ use gvf_core::control::{
 };
 use gvf_core::cumulant::{speed_from_prediction_mps, NUM_HORIZONS};
 use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
-use gvf_core::rss::{rss_distances, RssParams};
+use gvf_core::rss::{rss_distances, RssDistances, RssParams};
 use gvf_core::{
     CloudView, Cumulant, EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline,
     SensorKind, GAMMAS,
@@ -125,6 +125,7 @@ pub struct Pipeline {
     ego_stale_us: i64,
     channels: [String; 3],
     rss: RssParams,
+    rss_out: RssDistances,
     controller_h: usize,
     alert_h: usize,
     v_target_mps: f64,
@@ -209,6 +210,7 @@ impl Pipeline {
                 b.rear_alert_channel.clone(),
             ],
             rss: config.rss,
+            rss_out: RssDistances::default(),
             controller_h,
             alert_h,
             v_target_mps: config.controller.v_target_mps,
@@ -270,9 +272,13 @@ impl Pipeline {
     }
 
     fn stage_perception(&mut self, now_us: i64) {
-        let ego_speed = self.latch.ego().map_or(0.0, |(e, _)| e.speed_mps as f32);
+        let ego_speed = self
+            .latch_out
+            .ego
+            .as_ref()
+            .map_or(0.0, |l| l.ego.speed_mps as f32);
         self.perception.begin_tick(now_us, ego_speed);
-        for (slot, latched) in self.sensors.iter().zip(self.latch.clouds()) {
+        for (slot, latched) in self.sensors.iter().zip(&self.latch_out.clouds) {
             let Some(l) = latched else { continue };
             // Zero-order hold, but never data the supervisor calls stale.
             if now_us.saturating_sub(l.recv_us) > self.sensor_stale_us {
@@ -309,8 +315,8 @@ impl Pipeline {
             // also makes a replay that starts mid-run agree with the live run).
             self.features.reset();
         }
-        let (ego, action) = match self.latch.ego() {
-            Some((e, _)) => (
+        let (ego, action) = match self.latch_out.ego.as_ref().map(|l| &l.ego) {
+            Some(e) => (
                 EgoInput {
                     speed_mps: e.speed_mps as f32,
                     accel_mps2: e.accel_mps2 as f32,
@@ -356,9 +362,10 @@ impl Pipeline {
         if self.command_mps.is_none() {
             // Start from what the vehicle is doing, if known.
             self.command_mps = self
-                .latch
-                .ego()
-                .map(|(e, _)| e.applied_target_speed_mps)
+                .latch_out
+                .ego
+                .as_ref()
+                .map(|l| l.ego.applied_target_speed_mps)
                 .filter(|v| v.is_finite())
                 .map(|v| v.clamp(0.0, self.v_target_mps));
         }
@@ -388,7 +395,7 @@ impl Pipeline {
                 .process(now_us, &input, &mut self.controller_out);
         }
         // Until the vehicle has been heard from there is no previous action to continue from.
-        if self.command_mps.is_some() || self.latch.ego().is_some() {
+        if self.command_mps.is_some() || self.latch_out.ego.is_some() {
             self.command_mps = Some(self.controller_out.target_speed_mps);
         }
     }
@@ -407,18 +414,21 @@ impl Pipeline {
         self.alert.process(now_us, &input, &mut self.alert_out);
     }
 
+    fn stage_rss(&mut self) {
+        self.rss_out = rss_distances(&self.perception_out, &self.rss);
+    }
+
     fn fill_outputs(&mut self, ctx: &TickContext) {
         let p = &self.perception_out;
         let pred = &self.predictions;
         let o = &mut self.outputs;
         o.acc.utime = ctx.now_us;
         o.acc.tick = ctx.tick;
-        o.acc.ego_utime = self.latch.ego().map_or(0, |(e, _)| e.utime);
+        o.acc.ego_utime = self.latch_out.ego.as_ref().map_or(0, |l| l.ego.utime);
         o.acc.target_speed_mps = self.controller_out.target_speed_mps;
         o.acc.mode = mode_code(self.controller_out.mode);
         o.acc.front_prediction = finite_or_zero(pred.front[self.controller_h]);
 
-        let rss = rss_distances(p, &self.rss);
         let s = &mut o.safety;
         s.utime = ctx.now_us;
         s.tick = ctx.tick;
@@ -441,8 +451,8 @@ impl Pipeline {
         } else {
             -1.0
         };
-        s.front_rss_distance_m = rss.front_m.unwrap_or(-1.0);
-        s.rear_rss_distance_m = rss.rear_m.unwrap_or(-1.0);
+        s.front_rss_distance_m = self.rss_out.front_m.unwrap_or(-1.0);
+        s.rear_rss_distance_m = self.rss_out.rear_m.unwrap_or(-1.0);
         let mut flags = self.supervisor_out.status_flags;
         if p.nonfinite_points > 0 {
             flags |= SafetyState::STATUS_BAD_POINTS;
@@ -509,6 +519,8 @@ impl Pipeline {
         lap(telemetry, Stage::Control);
         self.stage_alert(now_us);
         lap(telemetry, Stage::RearAlert);
+        self.stage_rss();
+        lap(telemetry, Stage::Rss);
         self.fill_outputs(ctx);
         self.publish(ctx, sink);
         lap(telemetry, Stage::Publish);

@@ -26,11 +26,12 @@ use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{ChannelClass, InputCounters, InputDecoder};
 use crate::live::RunReport;
-use crate::pipeline::{Models, Pipeline, TickContext};
-use crate::schedule::Schedule;
+use crate::pipeline::{Models, Pipeline, TickOutputs};
+use crate::schedule::{Schedule, TickStart};
 use crate::sink::LogSink;
 use crate::stop::StopSignal;
 use crate::telemetry::Telemetry;
+use crate::tick_loop::{InputSource, Slot, TickLoop};
 
 /// Replay options.
 #[derive(Debug, Clone)]
@@ -131,6 +132,89 @@ pub fn find_anchor(
     })
 }
 
+/// The replay's input: the log's events, each received at its log time, on the anchor's grid.
+struct LogSource<'a> {
+    path: &'a Path,
+    reader: LogReader<File>,
+    ev: LogEvent,
+    have_ev: bool,
+    decoder: &'a InputDecoder,
+    anchor: &'a Anchor,
+    max_gap_us: i64,
+    /// Time of the last event fed in.
+    last_fed_us: i64,
+    ran_cursor: usize,
+    speed: Option<f64>,
+    wall_start: Instant,
+    stop: &'a StopSignal,
+}
+
+impl LogSource<'_> {
+    fn advance(&mut self) -> Result<(), DaemonError> {
+        self.have_ev = self
+            .reader
+            .next_into(&mut self.ev)
+            .map_err(|e| file_err(self.path, e))?;
+        Ok(())
+    }
+}
+
+impl InputSource for LogSource<'_> {
+    fn before_wait(&mut self, schedule: &mut Schedule) -> Result<bool, DaemonError> {
+        let next = schedule.next_deadline_us();
+        if !self.have_ev {
+            // Tick up to the last event of the log, no further.
+            return Ok(next <= self.last_fed_us.min(self.anchor.last_us));
+        }
+        if self.ev.utime > next.saturating_add(self.max_gap_us)
+            && next > self.last_fed_us.saturating_add(self.max_gap_us)
+        {
+            // A silent stretch longer than the limit: resume at the next event.
+            schedule.skip_to(self.ev.utime);
+        }
+        Ok(true)
+    }
+
+    fn slot(&mut self, start: &TickStart) -> Slot {
+        if self.anchor.ran(start.tick, &mut self.ran_cursor) {
+            Slot::Run
+        } else {
+            // A slot the recorded run skipped: its inputs wait for the next tick, as live.
+            Slot::Skip
+        }
+    }
+
+    fn feed(&mut self, now_us: i64, pipeline: &mut Pipeline) -> Result<(), DaemonError> {
+        while self.have_ev && self.ev.utime <= now_us {
+            if let Some(msg) = self
+                .decoder
+                .decode(&self.ev.channel, &self.ev.data, self.ev.utime)
+            {
+                pipeline.push_input(msg);
+            }
+            self.last_fed_us = self.last_fed_us.max(self.ev.utime);
+            self.advance()?;
+        }
+        Ok(())
+    }
+
+    fn after_tick(
+        &mut self,
+        now_us: i64,
+        _outputs: &TickOutputs,
+        _telemetry: &mut Telemetry,
+    ) -> Result<bool, DaemonError> {
+        if let Some(speed) = self.speed.filter(|s| s.is_finite() && *s > 0.0) {
+            let due =
+                Duration::from_secs_f64((now_us - self.anchor.start_us) as f64 * 1e-6 / speed);
+            if let Some(wait) = due.checked_sub(self.wall_start.elapsed()) {
+                self.stop.wait_for(wait);
+            }
+        }
+        Ok(true)
+    }
+}
+
 /// Replay `opts.input` into `opts.output` until the end of the log or `stop`.
 pub fn run_replay(
     config: &Config,
@@ -151,61 +235,36 @@ pub fn run_replay(
     let mut misses = 0;
     if let Some(anchor) = &anchor {
         let clock = MockClock::new(anchor.start_us);
-        let late_us = (config.tick.late_threshold_ms * 1e3).round() as i64;
-        let mut schedule = Schedule::new(anchor.start_us, config.period_us(), anchor.tick, late_us);
-        let mut reader = LogReader::open(&opts.input).map_err(|e| file_err(&opts.input, e))?;
-        let mut ev = LogEvent::default();
-        let mut have_ev = reader
-            .next_into(&mut ev)
-            .map_err(|e| file_err(&opts.input, e))?;
-        let wall_start = Instant::now();
-        let max_gap_us = (config.tick.replay_max_gap_s * 1e6).round() as i64;
-        // Time of the last event fed in (events are received at their log time).
-        let mut last_fed_us = anchor.start_us;
-        let mut ran_cursor = 0;
-        while !stop.is_requested() {
-            let next = schedule.next_deadline_us();
-            if !have_ev {
-                // Tick up to the last event of the log, no further.
-                if next > last_fed_us.min(anchor.last_us) {
-                    break;
-                }
-            } else if ev.utime > next.saturating_add(max_gap_us)
-                && next > last_fed_us.saturating_add(max_gap_us)
-            {
-                // A silent stretch longer than the limit: resume at the next event.
-                schedule.skip_to(ev.utime);
-            }
-            let start = schedule.wait(&clock);
-            let now_us = start.scheduled_us;
-            if !anchor.ran(start.tick, &mut ran_cursor) {
-                // A slot the recorded run skipped: its inputs wait for the next tick, as live.
-                continue;
-            }
-            while have_ev && ev.utime <= now_us {
-                if let Some(msg) = decoder.decode(&ev.channel, &ev.data, ev.utime) {
-                    pipeline.push_input(msg);
-                }
-                last_fed_us = last_fed_us.max(ev.utime);
-                have_ev = reader
-                    .next_into(&mut ev)
-                    .map_err(|e| file_err(&opts.input, e))?;
-            }
-            let t = Instant::now();
-            let ctx = TickContext {
-                tick: start.tick,
-                now_us,
-            };
-            pipeline.tick(&ctx, &mut sink, None, &mut telemetry);
-            telemetry.record_tick_compute(t.elapsed().as_micros() as i64);
-            if let Some(speed) = opts.speed.filter(|s| s.is_finite() && *s > 0.0) {
-                let due = Duration::from_secs_f64((now_us - anchor.start_us) as f64 * 1e-6 / speed);
-                if let Some(wait) = due.checked_sub(wall_start.elapsed()) {
-                    stop.wait_for(wait);
-                }
-            }
+        let mut source = LogSource {
+            path: &opts.input,
+            reader: LogReader::open(&opts.input).map_err(|e| file_err(&opts.input, e))?,
+            ev: LogEvent::default(),
+            have_ev: false,
+            decoder: &decoder,
+            anchor,
+            max_gap_us: (config.tick.replay_max_gap_s * 1e6).round() as i64,
+            last_fed_us: anchor.start_us,
+            ran_cursor: 0,
+            speed: opts.speed,
+            wall_start: Instant::now(),
+            stop: &stop,
+        };
+        source.advance()?;
+        misses = TickLoop {
+            config,
+            pipeline: &mut pipeline,
+            clock: &clock,
+            stop: &stop,
+            real_time: None,
         }
-        misses = schedule.misses();
+        .run(
+            anchor.start_us,
+            anchor.tick,
+            &mut source,
+            &mut sink,
+            &mut telemetry,
+        )?
+        .deadline_misses;
     }
     sink.writer.flush().map_err(|e| file_err(&opts.output, e))?;
     if pipeline.counts().publish_errors > 0 {

@@ -11,13 +11,14 @@ use hdrhistogram::Histogram;
 const MAX_US: u64 = 60_000_000;
 
 /// Names of the pipeline stages, in order; index = [`Stage`] as usize.
-pub const STAGE_NAMES: [&str; 7] = [
+pub const STAGE_NAMES: [&str; 8] = [
     "latch",
     "perception",
     "features",
     "inference",
     "control",
     "rear_alert",
+    "rss",
     "publish",
 ];
 
@@ -36,8 +37,10 @@ pub enum Stage {
     Control = 4,
     /// Rear alert.
     RearAlert = 5,
-    /// Encoding and publishing the outputs.
-    Publish = 6,
+    /// RSS safe distances (published beside the predictions).
+    Rss = 6,
+    /// Filling, encoding and publishing the outputs.
+    Publish = 7,
 }
 
 fn new_histogram() -> Histogram<u64> {

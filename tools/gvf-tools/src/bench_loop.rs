@@ -2,7 +2,7 @@
 //! on a recorded log, beside `cyclictest` (Debian `rt-tests`) at the same interval and
 //! scheduling policy, run at the same time.
 //!
-//! The tick side is the daemon's own loop, `gvf_safetyd::live::TickLoop` (the one
+//! The tick side is the daemon's own loop, `gvf_safetyd::tick_loop::TickLoop` (the one
 //! `run_live` runs): `MonotonicClock`, `Schedule` (absolute deadlines), `HandOver`,
 //! `Pipeline::tick`, `Telemetry`, `monitor_stats_t` every second. Only the two ends differ: a feeder thread plays the log in real time into the hand-over (decoding
 //! with the daemon's `InputDecoder`, as the receive thread does; message `utime`s are rebased
@@ -20,11 +20,12 @@ use anyhow::{bail, Context, Result};
 use gvf_safetyd::bus::HandOver;
 use gvf_safetyd::clock::{Clock, MonotonicClock};
 use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
-use gvf_safetyd::live::TickLoop;
+use gvf_safetyd::live::HandOverSource;
 use gvf_safetyd::pipeline::{Models, Pipeline};
 use gvf_safetyd::sink::OutputSink;
 use gvf_safetyd::stop::StopSignal;
 use gvf_safetyd::telemetry::Telemetry;
+use gvf_safetyd::tick_loop::{RealTime, TickLoop};
 use gvf_safetyd::Config;
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;
@@ -377,15 +378,17 @@ pub fn run_one(
     );
     let end_us = start_us + (o.duration_s * 1e6).round() as i64;
     let wall = Instant::now();
+    let mut source = HandOverSource::new(&handover, &config, start_us, Some(end_us));
     let totals = TickLoop {
         config: &config,
         pipeline: &mut pipeline,
-        handover: &handover,
-        counters: &counters,
         clock: &*clock,
         stop: &stop,
+        real_time: Some(RealTime {
+            counters: &counters,
+        }),
     }
-    .run(start_us, Some(end_us), &mut sink, &mut telemetry);
+    .run(start_us, 0, &mut source, &mut sink, &mut telemetry)?;
     let duration_s = wall.elapsed().as_secs_f64();
     stop.request();
     let (fed, max_points) = feeder
