@@ -24,16 +24,32 @@ pub struct VehicleGeometry {
     pub rear_bumper_x_m: f32,
 }
 
+/// A mid-size passenger car (wheelbase 2.85 m): 4.8 × 1.85 × 1.5 m, front bumper 3.85 m ahead
+/// of the rear axle, rear bumper 0.95 m behind it. The simulator's ego car, the car the shipped
+/// models were trained on, and the daemon's default.
+pub const PASSENGER_CAR: VehicleGeometry = VehicleGeometry {
+    length_m: 4.8,
+    width_m: 1.85,
+    height_m: 1.5,
+    front_bumper_x_m: 3.85,
+    rear_bumper_x_m: -0.95,
+};
+
+/// The car of the unit tests' hand-computed positions: front bumper at +3.7 m, rear bumper at
+/// −1.0 m.
+#[cfg(test)]
+pub(crate) const TEST_CAR: VehicleGeometry = VehicleGeometry {
+    length_m: 4.7,
+    width_m: 1.85,
+    height_m: 1.5,
+    front_bumper_x_m: 3.7,
+    rear_bumper_x_m: -1.0,
+};
+
 impl Default for VehicleGeometry {
-    /// A mid-size car: 4.7 × 1.85 × 1.5 m, front bumper at +3.7 m, rear bumper at −1.0 m.
+    /// [`PASSENGER_CAR`].
     fn default() -> Self {
-        Self {
-            length_m: 4.7,
-            width_m: 1.85,
-            height_m: 1.5,
-            front_bumper_x_m: 3.7,
-            rear_bumper_x_m: -1.0,
-        }
+        PASSENGER_CAR
     }
 }
 

@@ -796,14 +796,12 @@ impl PointPass {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::geometry::TEST_CAR;
     use nalgebra::Isometry3;
 
     fn pass() -> PointPass {
-        PointPass::new(
-            VehicleGeometry::default(),
-            ZoneParams::default(),
-            CorridorParams::default(),
-        )
+        PointPass::new(TEST_CAR, ZoneParams::default(), CorridorParams::default())
     }
 
     fn run(p: &mut PointPass, kind: SensorKind, pts: &[(f32, f32, f32)], rv: &[f32]) -> PassResult {
@@ -873,7 +871,7 @@ mod tests {
             min_cluster_points: 1,
             ..Default::default()
         };
-        let mut p = PointPass::new(VehicleGeometry::default(), ZoneParams::default(), c);
+        let mut p = PointPass::new(TEST_CAR, ZoneParams::default(), c);
         p.begin(10.0, 0.0);
         let r = run(&mut p, SensorKind::Lidar, &[(20.0, 0.0, 1.0)], &[]);
         assert!((r.front_nearest.unwrap().range_m - 16.3).abs() < 1e-4);
@@ -900,7 +898,7 @@ mod tests {
             radar_min_cluster_points: 2,
             ..Default::default()
         };
-        let mut p = PointPass::new(VehicleGeometry::default(), ZoneParams::default(), c);
+        let mut p = PointPass::new(TEST_CAR, ZoneParams::default(), c);
         p.begin(10.0, 0.0);
         let r = run(&mut p, SensorKind::Radar, &[(50.0, 0.0, 0.5)], &[-10.0]);
         assert!(r.front_nearest.is_none());
@@ -1114,7 +1112,7 @@ mod tests {
         // A sensor at the front bumper's x (so the bumper is at x = +0 in the loop's
         // frame) and a point whose transformed x is −0: its range is 0, not −0, on the
         // small-cloud path (AVX2 and baseline keys) and the sub-block path alike.
-        let g = VehicleGeometry::default();
+        let g = TEST_CAR;
         let iso = nalgebra::Isometry3::translation(g.front_bumper_x_m, 0.0, 1.5);
         // (−0·1 + (−1)·0) + (−1)·0 = −0.
         let (x, y, z) = ([-0.0f32], [-1.0f32], [-1.0f32]);

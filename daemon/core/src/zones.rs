@@ -167,11 +167,13 @@ pub fn safe_cumulant(points: u32, beta: u32) -> bool {
 mod tests {
     use super::*;
 
+    use crate::geometry::TEST_CAR;
+
     #[test]
     fn paper_example_20_mps_gives_64_m() {
         let p = ZoneParams::default();
         assert_eq!(p.headway_m(20.0), 64.0);
-        let g = VehicleGeometry::default();
+        let g = TEST_CAR;
         let b = front_box(&g, &p, 20.0);
         assert_eq!(b.min_x_m, 3.7);
         assert!((b.length_x_m() - 64.0).abs() < 1e-4);
@@ -182,7 +184,7 @@ mod tests {
 
     #[test]
     fn rear_box_without_track_is_d_min() {
-        let g = VehicleGeometry::default();
+        let g = TEST_CAR;
         let p = ZoneParams::default();
         let b = rear_box(&g, &p, 0.0);
         assert_eq!(b.max_x_m, -1.0);
@@ -200,7 +202,7 @@ mod tests {
 
     #[test]
     fn faces_are_inclusive_and_nan_is_outside() {
-        let b = front_box(&VehicleGeometry::default(), &ZoneParams::default(), 0.0);
+        let b = front_box(&TEST_CAR, &ZoneParams::default(), 0.0);
         assert!(b.contains(b.min_x_m, b.min_y_m, b.min_z_m));
         assert!(b.contains(b.max_x_m, b.max_y_m, b.max_z_m));
         assert!(!b.contains(b.max_x_m + 1e-3, 0.0, 1.0));

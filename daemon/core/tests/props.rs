@@ -466,7 +466,18 @@ fn hand_computed_pipeline_example() {
     let ry = [0.3f32, -0.3];
     let rz = [0.3f32, 0.4];
     let rv = [-5.0f32, -5.0];
-    let mut pp = PerceptionPipeline::new(PerceptionParams::default());
+    // The car the positions above assume: front bumper at +3.7 m, rear bumper at −1.0 m.
+    let geometry = VehicleGeometry {
+        length_m: 4.7,
+        width_m: 1.85,
+        height_m: 1.5,
+        front_bumper_x_m: 3.7,
+        rear_bumper_x_m: -1.0,
+    };
+    let mut pp = PerceptionPipeline::new(PerceptionParams {
+        geometry,
+        ..PerceptionParams::default()
+    });
     let mut out = Perception::default();
     // One tick at `t_us`: the same lidar scan, the rear car's radar returns at `rx`.
     let mut scan = |t_us: i64, rx: &[f32], out: &mut Perception| {

@@ -3,7 +3,7 @@
 //! 1 for a failure while running.
 
 use crate::bus::BusError;
-use crate::config_error::ConfigError;
+use crate::config::ConfigError;
 use crate::model::ModelError;
 use crate::ort_lib::OrtLibError;
 

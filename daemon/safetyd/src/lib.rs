@@ -12,7 +12,6 @@
 pub mod bus;
 pub mod clock;
 pub mod config;
-pub mod config_error;
 pub mod demo;
 pub mod error;
 pub mod handover;

@@ -128,7 +128,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
         }
         Command::Run { config, record } => {
             let p = prepare(config.as_deref())?;
-            let cfg = &p.config.config;
+            let cfg = &p.config;
             if std::env::var_os("LCM_DEFAULT_URL").is_none() {
                 // Single-threaded here: no other thread reads the environment yet.
                 std::env::set_var("LCM_DEFAULT_URL", &cfg.bus.default_url);
@@ -158,7 +158,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
                 });
             }
             let p = prepare(config.as_deref())?;
-            let cfg = &p.config.config;
+            let cfg = &p.config;
             let stop = install_stop_handler()?;
             let opts = ReplayOptions {
                 input,
@@ -172,7 +172,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
         }
         Command::Demo { config, seed } => {
             let p = prepare(config.as_deref())?;
-            let cfg = &p.config.config;
+            let cfg = &p.config;
             let mut telemetry = Telemetry::new();
             let summaries = gvf_safetyd::demo::run_demo(cfg, p.models, seed, &mut telemetry)?;
             say(&format!(

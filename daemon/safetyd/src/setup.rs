@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::config::{self, LoadedConfig};
+use crate::config::{self, Config};
 use crate::error::DaemonError;
 use crate::ort_lib::init_onnxruntime;
 use crate::pipeline::Models;
@@ -11,8 +11,8 @@ use crate::pipeline::Models;
 /// The config and the verified models.
 #[derive(Debug)]
 pub struct Prepared {
-    /// The loaded config.
-    pub config: LoadedConfig,
+    /// The loaded, validated config (paths resolved).
+    pub config: Config,
     /// The models.
     pub models: Models,
 }
@@ -20,10 +20,10 @@ pub struct Prepared {
 /// Load the config (`None` = built-in defaults), ONNX Runtime and the models.
 pub fn prepare(config_path: Option<&Path>) -> Result<Prepared, DaemonError> {
     let config = config::load(config_path)?;
-    let lib = Some(config.config.models.onnxruntime_library.as_path());
+    let lib = Some(config.models.onnxruntime_library.as_path());
     let (env, lib) = init_onnxruntime(lib)?;
     tracing::info!(library = %lib.path.display(), source = ?lib.source, "ONNX Runtime loaded");
-    let models = Models::load(&env, &config.config)?;
+    let models = Models::load(&env, &config)?;
     tracing::info!(
         front = %models.front.onnx_path().display(),
         rear = %models.rear.onnx_path().display(),

@@ -340,8 +340,8 @@ pub fn run_one(
     }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);
-    if let Err((f, why)) = config.validate() {
-        bail!("bench config: {f}: {why}");
+    if let Err(e) = config.validate() {
+        bail!("bench config: {e}");
     }
     let models_loaded = Models::load(env, &config)?;
     let mut pipeline = Pipeline::new(&config, models_loaded)?;

@@ -144,7 +144,7 @@ fn log_vehicle(path: &Path) -> Result<(Rig, PerceptionParams)> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading --config {}", path.display()))?;
     let config = Config::from_toml(&text, path)?;
-    if let Err((field, reason)) = config.validate() {
+    if let Err(gvf_safetyd::config::Invalid { field, reason }) = config.validate() {
         bail!("{}: {field}: {reason}", path.display());
     }
     let rig = Rig::new(

@@ -4,16 +4,10 @@
 
 pub use gvf_core::geometry::{Extrinsics, VehicleGeometry};
 
-/// The simulator's ego car (mid-size passenger car; wheelbase 2.85 m): 4.8 × 1.85 × 1.5 m,
-/// front bumper 3.85 m ahead of the rear axle, rear bumper 0.95 m behind it. The daemon's
-/// default configuration uses the same numbers.
-pub const EGO_GEOMETRY: VehicleGeometry = VehicleGeometry {
-    length_m: 4.8,
-    width_m: 1.85,
-    height_m: 1.5,
-    front_bumper_x_m: 3.85,
-    rear_bumper_x_m: -0.95,
-};
+/// The simulator's ego car: `gvf_core`'s [`PASSENGER_CAR`](gvf_core::geometry::PASSENGER_CAR)
+/// (4.8 × 1.85 × 1.5 m, front bumper 3.85 m ahead of the rear axle, rear bumper 0.95 m behind
+/// it), which is also the daemon's default car.
+pub const EGO_GEOMETRY: VehicleGeometry = gvf_core::geometry::PASSENGER_CAR;
 
 /// A car of `length_m` with the rear axle 20 % of its length ahead of the rear bumper.
 pub fn car(length_m: f64, width_m: f64, height_m: f64) -> VehicleGeometry {

@@ -22,8 +22,8 @@ pub fn schema_for(cumulant: Cumulant) -> &'static FeatureSchema {
 }
 
 /// The perception parameters of training and evaluation: `gvf_core`'s defaults on the
-/// simulator's ego car (`gvf_sim::EGO_GEOMETRY`), which are the daemon's default perception
-/// (its `DEFAULT_GEOMETRY` is the same car; the integration test
+/// simulator's ego car (`gvf_sim::EGO_GEOMETRY`, `gvf_core`'s `PASSENGER_CAR`), which are the
+/// daemon's default perception (the integration test
 /// `training_perceives_like_the_daemon` holds the two together). Boxes and ranges start at the
 /// bumpers, so a different geometry would shift every range feature.
 pub fn training_perception() -> PerceptionParams {

@@ -4,15 +4,16 @@
 use std::path::{Path, PathBuf};
 
 /// Why a configuration could not be used.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("{}: cannot read config: {reason}", file.display())]
+    #[error("{}: cannot read config", file.display())]
     Read {
         /// The config file.
         file: PathBuf,
         /// The I/O error.
-        reason: String,
+        #[source]
+        source: std::io::Error,
     },
     /// TOML syntax, an unknown key or a wrong type.
     #[error("{}:{line}:{column}: {message}", file.display())]
