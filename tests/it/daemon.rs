@@ -375,6 +375,43 @@ fn replay(input: &Path, output: &Path, config: &Path) {
 }
 
 #[test]
+fn an_output_that_cannot_be_written_exits_3_and_a_bad_argument_exits_2() {
+    let dir = TempDir::new("daemon-exit-codes");
+    let (cards, _) = model_cards(&dir.join("models"));
+    let config = dir.join("gvf.toml");
+    write_config(&config, &cards, "");
+    let input = sim_log(&dir, "emergency-stop", 1);
+    // /dev/full opens, then every write fails (ENOSPC): an I/O failure during the run.
+    let mut c = Command::new(daemon());
+    c.args(["replay", "--in"])
+        .arg(&input)
+        .args(["--out", "/dev/full", "--config"])
+        .arg(&config);
+    let out = run_with_timeout(c, Duration::from_secs(120));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("/dev/full: cannot write the output: "),
+        "the error names the file and its cause: {stderr}"
+    );
+    let mut c = Command::new(daemon());
+    c.args(["replay", "--in"])
+        .arg(&input)
+        .arg("--out")
+        .arg(dir.join("never.lcmlog"))
+        .args(["--speed", "0", "--config"])
+        .arg(&config);
+    let out = run_with_timeout(c, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--speed: 0 must be a positive number"),
+        "{stderr}"
+    );
+    assert!(!dir.join("never.lcmlog").exists());
+}
+
+#[test]
 fn replay_of_the_same_log_is_byte_identical() {
     let dir = TempDir::new("daemon-replay");
     let (cards, which) = model_cards(&dir.join("models"));

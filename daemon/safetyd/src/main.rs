@@ -1,6 +1,6 @@
 //! `gvf-safetyd`: run (live on LCM), print-config, replay (log → log), demo (closed loop
-//! against the simulator in-process). Exit code 2 for anything that fails before the first
-//! tick (config, ONNX Runtime, models, bus set-up), 1 for a failure while running.
+//! against the simulator in-process). Exit codes as `gvf_safetyd::error` documents them: 0 done,
+//! 2 the run could not start, 3 an I/O failure during or after it, 1 any other failure.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -67,8 +67,8 @@ enum Command {
 fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
     let stop = Arc::new(StopSignal::new());
     let s = stop.clone();
-    ctrlc::set_handler(move || s.request()).map_err(|e| {
-        DaemonError::Runtime(format!("cannot install the SIGINT/SIGTERM handler: {e}"))
+    ctrlc::set_handler(move || s.request()).map_err(|e| DaemonError::Setup {
+        what: format!("cannot install the SIGINT/SIGTERM handler: {e}"),
     })?;
     Ok(stop)
 }
@@ -80,7 +80,13 @@ fn say(text: &str) {
     let _ = writeln!(std::io::stdout().lock(), "{text}");
 }
 
-fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
+/// The run's summary on stdout and its histogram files; a histogram file that cannot be written
+/// fails the run with [`DaemonError::WriteOutput`] (exit code 3) after everything else is out.
+fn finish(
+    config: &Config,
+    telemetry: &Telemetry,
+    report: Option<&RunReport>,
+) -> Result<(), DaemonError> {
     if config.telemetry.print_table {
         say(&telemetry.table());
     }
@@ -111,13 +117,15 @@ fn finish(config: &Config, telemetry: &Telemetry, report: Option<&RunReport>) {
     }
     let dir = &config.telemetry.histogram_dir;
     if !dir.as_os_str().is_empty() {
-        match telemetry.write_hgrm_files(dir) {
-            Ok(paths) => {
-                tracing::info!(dir = %dir.display(), files = paths.len(), "histograms written")
-            }
-            Err(e) => tracing::error!(dir = %dir.display(), "cannot write histograms: {e}"),
-        }
+        let paths = telemetry
+            .write_hgrm_files(dir)
+            .map_err(|source| DaemonError::WriteOutput {
+                path: dir.clone(),
+                source,
+            })?;
+        tracing::info!(dir = %dir.display(), files = paths.len(), "histograms written");
     }
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<(), DaemonError> {
@@ -136,8 +144,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             check_bus_policy(&gvf_safetyd::bus::current_url(), cfg)?;
             let stop = install_stop_handler()?;
             let report = run_live(cfg, p.models, stop, record.as_deref())?;
-            finish(cfg, &report.telemetry, Some(&report));
-            Ok(())
+            finish(cfg, &report.telemetry, Some(&report))
         }
         Command::Replay {
             input,
@@ -146,14 +153,17 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             speed,
         } => {
             if !input.is_file() {
-                return Err(DaemonError::File {
-                    path: input.display().to_string(),
-                    reason: "input log does not exist".into(),
+                return Err(DaemonError::OpenInput {
+                    path: input,
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        "no such file (an input log must exist)",
+                    ),
                 });
             }
             if let Some(s) = speed.filter(|s| !(s.is_finite() && *s > 0.0)) {
-                return Err(DaemonError::File {
-                    path: "--speed".into(),
+                return Err(DaemonError::Argument {
+                    arg: "--speed",
                     reason: format!("{s} must be a positive number"),
                 });
             }
@@ -167,8 +177,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             };
             let report = run_replay(cfg, p.models, &opts, stop)?;
             tracing::info!(out = %opts.output.display(), ticks = report.ticks.ticks, "replay written");
-            finish(cfg, &report.telemetry, Some(&report));
-            Ok(())
+            finish(cfg, &report.telemetry, Some(&report))
         }
         Command::Demo { config, seed } => {
             let p = prepare(config.as_deref())?;
@@ -183,7 +192,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
                 say(&s.to_string());
             }
             say("");
-            finish(cfg, &telemetry, None);
+            finish(cfg, &telemetry, None)?;
             if summaries.iter().any(|s| s.collision.is_some()) {
                 return Err(DaemonError::Runtime(
                     "a demo scenario ended in a collision".into(),
@@ -206,10 +215,8 @@ fn main() {
     let code = match run(cli) {
         Ok(()) => 0,
         Err(e) => {
-            let err: anyhow::Error = e.into();
-            eprintln!("gvf-safetyd: error: {err:#}");
-            err.downcast_ref::<DaemonError>()
-                .map_or(1, DaemonError::exit_code)
+            eprintln!("gvf-safetyd: error: {}", e.report());
+            e.exit_code()
         }
     };
     exit_now(code)

@@ -65,17 +65,13 @@ pub struct RecordingSink<S: OutputSink> {
     writer: Option<JoinHandle<std::io::Result<u64>>>,
 }
 
-fn file_err(path: &Path, e: impl std::fmt::Display) -> DaemonError {
-    DaemonError::File {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    }
-}
-
 impl<S: OutputSink> RecordingSink<S> {
     /// Create (or truncate) the record at `path` and start its writer thread.
     pub fn create(inner: S, path: &Path, config: &Config) -> Result<Self, DaemonError> {
-        let file = File::create(path).map_err(|e| file_err(path, e))?;
+        let file = File::create(path).map_err(|source| DaemonError::CreateOutput {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let b = &config.bus;
         let channels: Vec<String> = [
             &b.sensor_points_channel,
@@ -110,7 +106,9 @@ impl<S: OutputSink> RecordingSink<S> {
                 log.flush()?;
                 Ok(events)
             })
-            .map_err(|e| file_err(path, format!("cannot start the record writer: {e}")))?;
+            .map_err(|e| DaemonError::Setup {
+                what: format!("cannot start the record writer: {e}"),
+            })?;
         Ok(Self {
             inner,
             path: path.to_path_buf(),
@@ -152,8 +150,18 @@ impl<S: OutputSink> RecordingSink<S> {
         self.tx = None;
         let events = match self.writer.take().map(JoinHandle::join) {
             Some(Ok(Ok(n))) => n,
-            Some(Ok(Err(e))) => return Err(file_err(&self.path, e)),
-            Some(Err(_)) => return Err(file_err(&self.path, "the record writer panicked")),
+            Some(Ok(Err(source))) => {
+                return Err(DaemonError::WriteOutput {
+                    path: self.path.clone(),
+                    source,
+                })
+            }
+            Some(Err(_)) => {
+                return Err(DaemonError::WriteOutput {
+                    path: self.path.clone(),
+                    source: std::io::Error::other("the record writer panicked"),
+                })
+            }
             None => 0,
         };
         let summary = RecordSummary {

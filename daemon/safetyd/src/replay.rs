@@ -74,10 +74,11 @@ impl Anchor {
     }
 }
 
-fn file_err(path: &Path, e: impl std::fmt::Display) -> DaemonError {
-    DaemonError::File {
-        path: path.display().to_string(),
-        reason: e.to_string(),
+/// The input log could not be read before the run (opening it, or the anchor pass).
+fn open_err(path: &Path) -> impl FnOnce(std::io::Error) -> DaemonError + '_ {
+    move |source| DaemonError::OpenInput {
+        path: path.to_path_buf(),
+        source,
     }
 }
 
@@ -88,13 +89,13 @@ pub fn find_anchor(
     config: &Config,
     decoder: &InputDecoder,
 ) -> Result<Option<Anchor>, DaemonError> {
-    let mut reader = LogReader::open(path).map_err(|e| file_err(path, e))?;
+    let mut reader = LogReader::open(path).map_err(open_err(path))?;
     let mut ev = LogEvent::default();
     let mut first_input: Option<i64> = None;
     let mut first_cmd: Option<(i64, i64)> = None;
     let mut ran_ticks = Vec::new();
     let mut last_us = i64::MIN;
-    while reader.next_into(&mut ev).map_err(|e| file_err(path, e))? {
+    while reader.next_into(&mut ev).map_err(open_err(path))? {
         last_us = last_us.max(ev.utime);
         if ev.channel == config.bus.acc_command_channel {
             if let Ok(cmd) = AccCommand::decode(&ev.data) {
@@ -151,10 +152,13 @@ struct LogSource<'a> {
 
 impl LogSource<'_> {
     fn advance(&mut self) -> Result<(), DaemonError> {
-        self.have_ev = self
-            .reader
-            .next_into(&mut self.ev)
-            .map_err(|e| file_err(self.path, e))?;
+        self.have_ev =
+            self.reader
+                .next_into(&mut self.ev)
+                .map_err(|source| DaemonError::ReadInput {
+                    path: self.path.to_path_buf(),
+                    source,
+                })?;
         Ok(())
     }
 }
@@ -225,7 +229,10 @@ pub fn run_replay(
     let counters = Arc::new(InputCounters::default());
     let decoder = InputDecoder::new(config, counters.clone());
     let anchor = find_anchor(&opts.input, config, &decoder)?;
-    let file = File::create(&opts.output).map_err(|e| file_err(&opts.output, e))?;
+    let file = File::create(&opts.output).map_err(|source| DaemonError::CreateOutput {
+        path: opts.output.clone(),
+        source,
+    })?;
     let mut sink = LogSink {
         writer: LogWriter::new(BufWriter::with_capacity(1 << 16, file)),
     };
@@ -237,7 +244,7 @@ pub fn run_replay(
         let clock = MockClock::new(anchor.start_us);
         let mut source = LogSource {
             path: &opts.input,
-            reader: LogReader::open(&opts.input).map_err(|e| file_err(&opts.input, e))?,
+            reader: LogReader::open(&opts.input).map_err(open_err(&opts.input))?,
             ev: LogEvent::default(),
             have_ev: false,
             decoder: &decoder,
@@ -266,13 +273,16 @@ pub fn run_replay(
         )?
         .deadline_misses;
     }
-    sink.writer.flush().map_err(|e| file_err(&opts.output, e))?;
+    let write_err = |source| DaemonError::WriteOutput {
+        path: opts.output.clone(),
+        source,
+    };
+    sink.writer.flush().map_err(write_err)?;
     if pipeline.counts().publish_errors > 0 {
-        return Err(DaemonError::Runtime(format!(
-            "{}: {} output events could not be written",
-            opts.output.display(),
+        return Err(write_err(std::io::Error::other(format!(
+            "{} output events could not be written",
             pipeline.counts().publish_errors
-        )));
+        ))));
     }
     Ok(RunReport {
         telemetry,
