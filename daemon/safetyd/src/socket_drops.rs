@@ -123,12 +123,18 @@ mod tests {
         for _ in 0..200 {
             let _ = tx.send_to(&payload, rx.local_addr().unwrap());
         }
-        let all = udp_drops_of_this_process(None);
-        assert!(all > 0);
-        // Other tests' sockets may drop too, but never this one's share once it is left out.
         let inode = inode_of(rx.as_raw_fd());
-        let without = udp_drops_of_this_process(Some(inode));
-        assert!(without < all, "{without} of {all}");
-        assert!(udp_drops_of_inode(inode) > 0);
+        let mine = udp_drops_of_inode(inode);
+        assert!(mine > 0);
+        // Other tests' sockets drop, open and close at the same time: compare a snapshot in
+        // which the others' share did not change while it was read.
+        let consistent = (0..50).find_map(|_| {
+            let before = udp_drops_of_this_process(Some(inode));
+            let all = udp_drops_of_this_process(None);
+            let after = udp_drops_of_this_process(Some(inode));
+            (before == after).then_some((all, after))
+        });
+        let (all, without) = consistent.expect("a quiet moment among 50 reads");
+        assert_eq!(all - without, mine, "{without} of {all}");
     }
 }
