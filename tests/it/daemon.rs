@@ -262,12 +262,11 @@ fn bad_config_models_and_library_exit_2_before_any_tick() {
     std::fs::write(&p, "[models]\nengine = \"tensorrt\"\n").unwrap();
     expect_exit_2(&dir, &p, &[], &["engine.toml:2", "engine", "native"]);
 
-    // Models: all good first (replay of an empty log runs and writes an empty OUT).
+    // Models: all good first (a replay runs and writes its OUT).
     let good = cfg("good.toml", "");
     let out_path = dir.join("ok.lcmlog");
     let mut c = Command::new(daemon());
-    let input = dir.join("empty-in.lcmlog");
-    std::fs::write(&input, b"").unwrap();
+    let input = sim_log(&dir, "emergency-stop", 3);
     c.args(["replay", "--in"])
         .arg(&input)
         .arg("--out")
@@ -359,19 +358,8 @@ fn sim_log(dir: &TempDir, scenario: &str, seed: u64) -> PathBuf {
 }
 
 fn replay(input: &Path, output: &Path, config: &Path) {
-    let mut c = Command::new(daemon());
-    c.args(["replay", "--in"])
-        .arg(input)
-        .arg("--out")
-        .arg(output)
-        .arg("--config")
-        .arg(config);
-    let out = run_with_timeout(c, Duration::from_secs(120));
-    assert!(
-        out.status.success(),
-        "replay: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, stderr) = replay_status(input, output, config);
+    assert_eq!(code, Some(0), "replay: {stderr}");
 }
 
 #[test]
@@ -409,6 +397,110 @@ fn an_output_that_cannot_be_written_exits_3_and_a_bad_argument_exits_2() {
         "{stderr}"
     );
     assert!(!dir.join("never.lcmlog").exists());
+}
+
+/// `gvf-safetyd replay --in INPUT --out OUTPUT`: its exit code and stderr.
+fn replay_status(input: &Path, output: &Path, config: &Path) -> (Option<i32>, String) {
+    let mut c = Command::new(daemon());
+    c.args(["replay", "--in"])
+        .arg(input)
+        .arg("--out")
+        .arg(output)
+        .arg("--config")
+        .arg(config);
+    let out = run_with_timeout(c, Duration::from_secs(120));
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn replay_never_overwrites_its_input_and_refuses_logs_it_cannot_replay() {
+    let dir = TempDir::new("daemon-replay-mistakes");
+    let (cards, _) = model_cards(&dir.join("models"));
+    let config = dir.join("gvf.toml");
+    write_config(&config, &cards, "");
+    let input = sim_log(&dir, "emergency-stop", 2);
+    let original = std::fs::read(&input).unwrap();
+    // The same file as output: directly, through a symbolic link and through a hard link.
+    std::os::unix::fs::symlink(&input, dir.join("link.lcmlog")).unwrap();
+    std::fs::hard_link(&input, dir.join("hard.lcmlog")).unwrap();
+    for out in [
+        input.clone(),
+        dir.join("link.lcmlog"),
+        dir.join("hard.lcmlog"),
+    ] {
+        let (code, stderr) = replay_status(&input, &out, &config);
+        assert_eq!(code, Some(2), "{}: {stderr}", out.display());
+        assert!(stderr.contains("the same file"), "{stderr}");
+        assert_eq!(
+            std::fs::read(&input).unwrap(),
+            original,
+            "the input is untouched"
+        );
+    }
+    // Logs with nothing to replay: exit 2 naming the file and what it holds, no output.
+    let out = dir.join("out.lcmlog");
+    let empty = dir.join("empty.lcmlog");
+    std::fs::write(&empty, b"").unwrap();
+    let random = dir.join("random.lcmlog");
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    let bytes: Vec<u8> = (0..50_000)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        })
+        .collect();
+    std::fs::write(&random, bytes).unwrap();
+    let foreign = dir.join("foreign.lcmlog");
+    let mut w = msg_types::log::LogWriter::create(&foreign).unwrap();
+    for k in 0..10 {
+        w.write_event(1_000 + k, "POSE", b"12345678payload")
+            .unwrap();
+    }
+    w.into_inner().unwrap();
+    let replayed = dir.join("replayed.lcmlog");
+    replay(&input, &replayed, &config);
+    for (log, needle) in [
+        (&empty, "no LCM event in its 0 bytes"),
+        (&random, "no LCM event in its 50000 bytes"),
+        (&foreign, "POSE ×10"),
+        (&replayed, "ACC_COMMAND ×"),
+    ] {
+        let (code, stderr) = replay_status(log, &out, &config);
+        assert_eq!(code, Some(2), "{}: {stderr}", log.display());
+        assert!(stderr.contains(needle), "{}: {stderr}", log.display());
+        assert!(!out.exists(), "no output for {}", log.display());
+    }
+    // A torn tail: a warning naming the offset, and the whole events replay.
+    let torn = dir.join("torn.lcmlog");
+    std::fs::write(&torn, &original[..original.len() - 10]).unwrap();
+    let (code, stderr) = replay_status(&torn, &out, &config);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("truncated log"), "{stderr}");
+    let last_whole: u64 = {
+        let mut r = msg_types::log::LogReader::open(&torn).unwrap();
+        let mut end = 0u64;
+        for ev in r.by_ref() {
+            let ev = ev.unwrap();
+            end += 28 + ev.channel.len() as u64 + ev.data.len() as u64;
+        }
+        end
+    };
+    assert!(stderr.contains(&format!("offset={last_whole}")), "{stderr}");
+    assert!(out.exists());
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        !names.iter().any(|n| n.contains(".partial-")),
+        "no partial file is left: {names:?}"
+    );
 }
 
 #[test]

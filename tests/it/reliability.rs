@@ -948,14 +948,23 @@ fn replay_stopped_by_signals_leaves_whole_events() {
             .stderr(Stdio::piped());
         let mut g = ChildGuard::spawn(c);
         let err = g.take_stderr_reader();
-        // Let it tick for a while (model loading takes up to a few seconds).
+        // Let it tick for a while (model loading takes up to a few seconds). The output is
+        // written under a hidden partial name and renamed at the end.
+        let partial_prefix = format!(".out-{name}.lcmlog.partial-");
         let started =
             gvf_tests::poll_until(Duration::from_secs(60), Duration::from_millis(20), || {
-                std::fs::metadata(&out)
-                    .map(|m| m.len() > 0)
-                    .unwrap_or(false)
+                std::fs::read_dir(dir.path()).is_ok_and(|entries| {
+                    entries.flatten().any(|e| {
+                        e.file_name().to_string_lossy().starts_with(&partial_prefix)
+                            && e.metadata().is_ok_and(|m| m.len() > 0)
+                    })
+                })
             });
         assert!(started, "{name}: the replay never wrote output");
+        assert!(
+            !out.exists(),
+            "{name}: the final name appears only at the end"
+        );
         std::thread::sleep(Duration::from_millis(1500));
         let t = Instant::now();
         g.signal(sig);
@@ -966,6 +975,12 @@ fn replay_stopped_by_signals_leaves_whole_events() {
         let stderr =
             err.map(|h| String::from_utf8_lossy(&h.join().unwrap_or_default()).into_owned());
         assert!(st.success(), "{name}: {st:?} {stderr:?}");
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&partial_prefix))
+            .collect();
+        assert!(left.is_empty(), "{name}: partial file left: {left:?}");
         let mut r = LogReader::open(&out).unwrap();
         let mut n = 0usize;
         for ev in r.by_ref() {

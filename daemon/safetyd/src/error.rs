@@ -66,6 +66,14 @@ pub enum DaemonError {
         #[source]
         source: std::io::Error,
     },
+    /// An input log the daemon cannot replay (empty, foreign, no input channel).
+    #[error("{}: {what}", path.display())]
+    UnusableInput {
+        /// The file.
+        path: PathBuf,
+        /// What was found in it.
+        what: String,
+    },
     /// An output file that cannot be created before the run.
     #[error("{}: cannot create the output", path.display())]
     CreateOutput {

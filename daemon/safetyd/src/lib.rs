@@ -25,6 +25,7 @@ pub mod live;
 pub mod model;
 pub mod monitor;
 pub mod ort_lib;
+pub mod output_file;
 pub mod pipeline;
 pub mod record;
 pub mod recycle;
@@ -34,6 +35,7 @@ pub mod setup;
 pub mod sink;
 pub mod socket_drops;
 pub mod stop;
+pub mod survey;
 pub mod telemetry;
 pub mod tick_loop;
 

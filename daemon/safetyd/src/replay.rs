@@ -19,17 +19,18 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use msg_types::log::{LogEvent, LogReader, LogWriter};
-use msg_types::{AccCommand, LcmMessage};
 
 use crate::clock::MockClock;
 use crate::config::Config;
 use crate::error::DaemonError;
-use crate::input::{ChannelClass, InputCounters, InputDecoder};
+use crate::input::{InputCounters, InputDecoder};
 use crate::live::RunReport;
+use crate::output_file::{refuse_same_file, PartialOutput};
 use crate::pipeline::{Models, Pipeline, TickOutputs};
 use crate::schedule::{Schedule, TickStart};
 use crate::sink::LogSink;
 use crate::stop::StopSignal;
+use crate::survey::{survey, Anchor};
 use crate::telemetry::Telemetry;
 use crate::tick_loop::{InputSource, Slot, TickLoop};
 
@@ -42,95 +43,6 @@ pub struct ReplayOptions {
     pub output: PathBuf,
     /// Pace log time at this multiple of real time; `None` = as fast as possible.
     pub speed: Option<f64>,
-}
-
-/// Where the replay's tick grid starts.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Anchor {
-    /// Time of the first tick, µs.
-    pub start_us: i64,
-    /// Its tick number.
-    pub tick: i64,
-    /// Time of the last event of the log, µs.
-    pub last_us: i64,
-    /// Tick numbers of the log's `ACC_COMMAND`s, ascending (empty: no commands).
-    pub ran_ticks: Vec<i64>,
-}
-
-impl Anchor {
-    /// Whether tick `tick` ran in the recorded run (always, outside its commands' span).
-    /// `cursor` walks `ran_ticks` as the replay's ticks ascend.
-    fn ran(&self, tick: i64, cursor: &mut usize) -> bool {
-        let (Some(&first), Some(&last)) = (self.ran_ticks.first(), self.ran_ticks.last()) else {
-            return true;
-        };
-        if tick < first || tick > last {
-            return true;
-        }
-        while self.ran_ticks.get(*cursor).is_some_and(|&t| t < tick) {
-            *cursor += 1;
-        }
-        self.ran_ticks.get(*cursor) == Some(&tick)
-    }
-}
-
-/// The input log could not be read before the run (opening it, or the anchor pass).
-fn open_err(path: &Path) -> impl FnOnce(std::io::Error) -> DaemonError + '_ {
-    move |source| DaemonError::OpenInput {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// First pass over the log: the anchor (see the module docs). `None` for a log with no input
-/// and no ACC_COMMAND.
-pub fn find_anchor(
-    path: &Path,
-    config: &Config,
-    decoder: &InputDecoder,
-) -> Result<Option<Anchor>, DaemonError> {
-    let mut reader = LogReader::open(path).map_err(open_err(path))?;
-    let mut ev = LogEvent::default();
-    let mut first_input: Option<i64> = None;
-    let mut first_cmd: Option<(i64, i64)> = None;
-    let mut ran_ticks = Vec::new();
-    let mut last_us = i64::MIN;
-    while reader.next_into(&mut ev).map_err(open_err(path))? {
-        last_us = last_us.max(ev.utime);
-        if ev.channel == config.bus.acc_command_channel {
-            if let Ok(cmd) = AccCommand::decode(&ev.data) {
-                first_cmd.get_or_insert((cmd.utime, cmd.tick));
-                ran_ticks.push(cmd.tick);
-            }
-        }
-        if first_input.is_none()
-            && matches!(
-                decoder.classify(&ev.channel),
-                ChannelClass::SensorPoints | ChannelClass::EgoState
-            )
-        {
-            first_input = Some(ev.utime);
-        }
-    }
-    Ok(match (first_cmd, first_input) {
-        (Some((start_us, tick)), _) => {
-            ran_ticks.sort_unstable();
-            ran_ticks.dedup();
-            Some(Anchor {
-                start_us,
-                tick,
-                last_us,
-                ran_ticks,
-            })
-        }
-        (None, Some(start_us)) => Some(Anchor {
-            start_us,
-            tick: 0,
-            last_us,
-            ran_ticks,
-        }),
-        (None, None) => None,
-    })
 }
 
 /// The replay's input: the log's events, each received at its log time, on the anchor's grid.
@@ -226,15 +138,16 @@ pub fn run_replay(
     opts: &ReplayOptions,
     stop: Arc<StopSignal>,
 ) -> Result<RunReport, DaemonError> {
+    refuse_same_file(&opts.input, &opts.output)?;
+    let survey = survey(&opts.input, config)?;
+    survey.check(&opts.input, config)?;
+    survey.warn_damage(&opts.input);
     let counters = Arc::new(InputCounters::default());
     let decoder = InputDecoder::new(config, counters.clone());
-    let anchor = find_anchor(&opts.input, config, &decoder)?;
-    let file = File::create(&opts.output).map_err(|source| DaemonError::CreateOutput {
-        path: opts.output.clone(),
-        source,
-    })?;
+    let anchor = survey.anchor;
+    let mut partial = PartialOutput::create(&opts.output)?;
     let mut sink = LogSink {
-        writer: LogWriter::new(BufWriter::with_capacity(1 << 16, file)),
+        writer: LogWriter::new(BufWriter::with_capacity(1 << 16, partial.take_file())),
     };
     let mut pipeline = Pipeline::new(config, models)?;
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
@@ -244,7 +157,10 @@ pub fn run_replay(
         let clock = MockClock::new(anchor.start_us);
         let mut source = LogSource {
             path: &opts.input,
-            reader: LogReader::open(&opts.input).map_err(open_err(&opts.input))?,
+            reader: LogReader::open(&opts.input).map_err(|source| DaemonError::OpenInput {
+                path: opts.input.clone(),
+                source,
+            })?,
             ev: LogEvent::default(),
             have_ev: false,
             decoder: &decoder,
@@ -277,13 +193,18 @@ pub fn run_replay(
         path: opts.output.clone(),
         source,
     };
-    sink.writer.flush().map_err(write_err)?;
     if pipeline.counts().publish_errors > 0 {
         return Err(write_err(std::io::Error::other(format!(
             "{} output events could not be written",
             pipeline.counts().publish_errors
         ))));
     }
+    let file = sink
+        .writer
+        .into_inner()
+        .and_then(|w| w.into_inner().map_err(|e| e.into_error()))
+        .map_err(write_err)?;
+    partial.commit(file)?;
     Ok(RunReport {
         telemetry,
         input: counters.snapshot(),
@@ -291,27 +212,4 @@ pub fn run_replay(
         deadline_misses: misses,
         record: None,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn only_the_recorded_ticks_run_inside_the_commands_span() {
-        let a = Anchor {
-            start_us: 0,
-            tick: 5,
-            last_us: 0,
-            ran_ticks: vec![5, 6, 8, 9],
-        };
-        let mut cursor = 0;
-        let ran: Vec<i64> = (3..12).filter(|&t| a.ran(t, &mut cursor)).collect();
-        assert_eq!(ran, vec![3, 4, 5, 6, 8, 9, 10, 11]);
-        let none = Anchor {
-            ran_ticks: vec![],
-            ..a
-        };
-        assert!((0..4).all(|t| none.ran(t, &mut 0)));
-    }
 }
