@@ -2,7 +2,7 @@
 //! per area): workspace paths, the project's Python venv and its lcm-gen, the private
 //! network-namespace runner (`scripts/netns-run`) including re-running a test inside a
 //! fresh namespace, subprocess guards that never leak children, polling with timeouts, and
-//! a raw-bytes LCM bus over the `lcm` crate.
+//! a raw-bytes LCM bus over `gvf_lcm`.
 //!
 //! NETWORK RULE: LCM `udpm://` runs only inside a private namespace made by the run.
 //! [`Bus::new`] refuses to start anywhere else; use [`in_netns`] (or [`netns_command`]).
@@ -536,48 +536,45 @@ pub fn write_lines(path: &Path, lines: &[String]) {
 // ---------------------------------------------------------------------------------------
 // A raw LCM bus (inside a private namespace only)
 
-/// Every message as its raw bytes (fingerprint + body), whatever its type.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
-pub struct RawMessage(pub Vec<u8>);
-
-impl lcm::Message for RawMessage {
-    fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
-        Ok(self.0.clone())
-    }
-    fn decode_with_hash(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Ok(RawMessage(read_all(buffer)))
-    }
-    fn encode(&self, buffer: &mut dyn Write) -> std::io::Result<()> {
-        buffer.write_all(&self.0)
-    }
-    fn decode(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Ok(RawMessage(read_all(buffer)))
-    }
-    fn size(&self) -> usize {
-        self.0.len()
-    }
-}
-
 /// Received (channel, bytes) pairs, in arrival order.
 pub type Inbox = Rc<RefCell<Vec<(String, Vec<u8>)>>>;
 
-/// An LCM instance (provider from `LCM_DEFAULT_URL`) publishing and receiving raw bytes.
+/// `LCM_DEFAULT_URL` of this process (what `scripts/netns-run` or a test gave it), or liblcm's
+/// default when it is unset or empty: the default bus URL of the tests and tools.
+pub fn env_lcm_url() -> String {
+    std::env::var("LCM_DEFAULT_URL")
+        .ok()
+        .filter(|u| !u.is_empty())
+        .unwrap_or_else(|| gvf_lcm::DEFAULT_URL.to_string())
+}
+
+/// An LCM instance publishing and receiving raw bytes.
 pub struct Bus {
-    lcm: lcm::Lcm,
+    lcm: gvf_lcm::Lcm,
+    /// Where the handlers put what they receive; moved to [`Bus::inbox`] after each handling.
+    received_tx: mpsc::Sender<(String, Vec<u8>)>,
+    received_rx: mpsc::Receiver<(String, Vec<u8>)>,
     pub inbox: Inbox,
 }
 
 impl Bus {
-    /// Panics outside a private namespace when the URL is udpm (the network rule).
+    /// On [`env_lcm_url`].
     pub fn new() -> Self {
-        let url = std::env::var("LCM_DEFAULT_URL").unwrap_or_default();
+        Self::with_url(&env_lcm_url())
+    }
+
+    /// On `url`. Panics outside a private namespace when the URL is udpm (the network rule).
+    pub fn with_url(url: &str) -> Self {
         let local = url.starts_with("memq://") || url.starts_with("file://");
         assert!(
             local || (in_private_netns() && url.starts_with("udpm://") && url.contains("ttl=0")),
-            "LCM udpm only inside scripts/netns-run (LCM_DEFAULT_URL={url:?})"
+            "LCM udpm only inside scripts/netns-run ({url:?})"
         );
+        let (received_tx, received_rx) = mpsc::channel();
         Bus {
-            lcm: lcm::Lcm::new().expect("lcm_create"),
+            lcm: gvf_lcm::Lcm::new(url).expect("lcm_create"),
+            received_tx,
+            received_rx,
             inbox: Rc::default(),
         }
     }
@@ -585,21 +582,27 @@ impl Bus {
     /// Subscribes to `channel` (an LCM regex); received messages go to [`Bus::inbox`] tagged
     /// with `channel` as given.
     pub fn subscribe(&mut self, channel: &str) {
-        let inbox = self.inbox.clone();
+        let tx = self.received_tx.clone();
         let ch = channel.to_string();
-        self.lcm.subscribe(channel, move |m: RawMessage| {
-            inbox.borrow_mut().push((ch.clone(), m.0))
-        });
+        self.lcm
+            .subscribe(channel, move |r| {
+                let _ = tx.send((ch.clone(), r.data.to_vec()));
+            })
+            .expect("lcm subscribe");
     }
 
     pub fn publish(&mut self, channel: &str, data: &[u8]) {
-        self.lcm
-            .publish(channel, &RawMessage(data.to_vec()))
-            .expect("lcm publish");
+        self.lcm.publish(channel, data).expect("lcm publish");
     }
 
     pub fn publish_message<M: msg_types::LcmMessage>(&mut self, channel: &str, msg: &M) {
-        self.publish(channel, &msg.encode());
+        self.lcm.publish_message(channel, msg).expect("lcm publish");
+    }
+
+    /// Handles one message (or times out after `timeout`) and moves what arrived to the inbox.
+    fn handle_once(&mut self, timeout: Duration) {
+        let _ = self.lcm.handle_timeout(timeout);
+        self.inbox.borrow_mut().extend(self.received_rx.try_iter());
     }
 
     /// Handles messages for up to `timeout` total.
@@ -609,7 +612,7 @@ impl Bus {
             if left.is_zero() {
                 break;
             }
-            let _ = self.lcm.handle_timeout(left.min(Duration::from_millis(50)));
+            self.handle_once(left.min(Duration::from_millis(50)));
         }
     }
 
@@ -621,13 +624,13 @@ impl Bus {
             if left.is_zero() {
                 return false;
             }
-            let _ = self.lcm.handle_timeout(left.min(Duration::from_millis(50)));
+            self.handle_once(left.min(Duration::from_millis(50)));
         }
         true
     }
 
     /// The underlying instance.
-    pub fn lcm(&mut self) -> &mut lcm::Lcm {
+    pub fn lcm(&mut self) -> &mut gvf_lcm::Lcm {
         &mut self.lcm
     }
 }

@@ -1661,15 +1661,22 @@ fn starved_receive_with(
     let decoder = InputDecoder::new(&config, counters.clone());
     let handover = gvf_safetyd::bus::HandOver::new(config.sensors.len(), 64, 1 << 20);
     let clock: Arc<dyn Clock> = Arc::new(MockClock::new(1_000_000));
-    let mut lcm =
-        gvf_safetyd::bus::receiver(&decoder, &handover, &clock, false, lcm_queue_messages).unwrap();
+    let mut lcm = gvf_safetyd::bus::receiver(
+        BIG_URL,
+        &decoder,
+        &handover,
+        &clock,
+        false,
+        lcm_queue_messages,
+    )
+    .unwrap();
     let (group, port) = gvf_safetyd::lcm_witness::udpm_endpoint(BIG_URL).unwrap();
     let stop = Arc::new(gvf_safetyd::stop::StopSignal::default());
     let witness = gvf_safetyd::lcm_witness::Witness::open(group, port)
         .unwrap()
         .spawn(decoder.clone(), stop.clone())
         .unwrap();
-    let mut publisher = gvf_safetyd::lcm_publish::LcmPublisher::new().unwrap();
+    let mut publisher = gvf_lcm::Lcm::new(BIG_URL).unwrap();
     for k in 1..=n {
         let ego = EgoState {
             utime: k,
@@ -1687,7 +1694,9 @@ fn starved_receive_with(
         std::thread::sleep(Duration::from_millis(10));
     }
     std::thread::sleep(t0.elapsed() + Duration::from_millis(200));
-    while lcm.handle_timeout(Duration::from_millis(200)).unwrap() {}
+    while lcm.handle_timeout(Duration::from_millis(200)).unwrap() == gvf_lcm::HandleOutcome::Handled
+    {
+    }
     let newest = handover.drain().last().map(|m| match m {
         InputMsg::Ego { ego, .. } => ego.utime,
         InputMsg::Cloud { .. } => -1,

@@ -18,12 +18,14 @@
 //! neither (the kernel's drop count covers it). Only `udpm://` URLs have a witness.
 
 use std::io;
-use std::net::{Ipv4Addr, UdpSocket};
-use std::os::fd::{AsRawFd, FromRawFd};
+use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
+use std::os::fd::AsRawFd;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+
+use socket2::{Domain, SockAddr, Socket, Type};
 
 use crate::input::{ChannelClass, InputDecoder};
 use crate::stop::StopSignal;
@@ -43,7 +45,7 @@ const FRAGMENT_HEADER: usize = 20;
 const READ_BYTES: usize = FRAGMENT_HEADER + 64;
 /// Receive buffer asked for (the kernel caps it at `net.core.rmem_max`): the witness reads
 /// fast, but a 2.6 MB cloud arrives as ~40 datagrams at once.
-const RECEIVE_BUFFER_BYTES: libc::c_int = 4 << 20;
+const RECEIVE_BUFFER_BYTES: usize = 4 << 20;
 /// How long one read waits: bounds how long the witness takes to notice a stop request.
 const READ_TIMEOUT: Duration = Duration::from_millis(20);
 
@@ -110,52 +112,17 @@ impl Witness {
     /// `SO_REUSEADDR`), that receives only that group's datagrams (`IP_MULTICAST_ALL` off: not
     /// other groups joined on the same port, nor unicast to it).
     pub fn open(group: Ipv4Addr, port: u16) -> io::Result<Self> {
-        let check = |rc: libc::c_int| {
-            if rc < 0 {
-                Err(io::Error::last_os_error())
-            } else {
-                Ok(rc)
-            }
-        };
-        // SAFETY: plain socket calls on a descriptor owned by this function (and then by
-        // `UdpSocket`, which closes it); every pointer passed points to a live local of the size
-        // given.
-        unsafe {
-            let fd = check(libc::socket(
-                libc::AF_INET,
-                libc::SOCK_DGRAM | libc::SOCK_CLOEXEC,
-                0,
-            ))?;
-            let socket = UdpSocket::from_raw_fd(fd);
-            let set = |level, name, value: libc::c_int| {
-                check(libc::setsockopt(
-                    fd,
-                    level,
-                    name,
-                    (&value as *const libc::c_int).cast(),
-                    std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-                ))
-            };
-            set(libc::SOL_SOCKET, libc::SO_REUSEADDR, 1)?;
-            set(libc::SOL_SOCKET, libc::SO_RCVBUF, RECEIVE_BUFFER_BYTES)?;
-            set(libc::IPPROTO_IP, libc::IP_MULTICAST_ALL, 0)?;
-            let addr = libc::sockaddr_in {
-                sin_family: libc::AF_INET as libc::sa_family_t,
-                sin_port: port.to_be(),
-                sin_addr: libc::in_addr {
-                    s_addr: u32::from(group).to_be(),
-                },
-                sin_zero: [0; 8],
-            };
-            check(libc::bind(
-                fd,
-                (&addr as *const libc::sockaddr_in).cast(),
-                std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
-            ))?;
-            socket.join_multicast_v4(&group, &Ipv4Addr::UNSPECIFIED)?;
-            socket.set_read_timeout(Some(READ_TIMEOUT))?;
-            Ok(Self { socket })
-        }
+        // Close-on-exec, as socket2 makes every socket.
+        let socket = Socket::new(Domain::IPV4, Type::DGRAM, None)?;
+        socket.set_reuse_address(true)?;
+        socket.set_recv_buffer_size(RECEIVE_BUFFER_BYTES)?;
+        socket.set_multicast_all_v4(false)?;
+        socket.bind(&SockAddr::from(SocketAddrV4::new(group, port)))?;
+        socket.join_multicast_v4(&group, &Ipv4Addr::UNSPECIFIED)?;
+        socket.set_read_timeout(Some(READ_TIMEOUT))?;
+        Ok(Self {
+            socket: socket.into(),
+        })
     }
 
     /// The socket's inode (to leave its own drops out of the daemon's kernel-drop count).

@@ -191,9 +191,11 @@ impl TickLoop<'_> {
     }
 }
 
-/// Run live until `stop`; with `record`, write the run's record there ([`crate::record`]).
+/// Run live on the bus at `url` ([`crate::bus::bus_url`]) until `stop`; with `record`, write
+/// the run's record there ([`crate::record`]).
 pub fn run_live(
     config: &Config,
+    url: &str,
     models: Models,
     stop: Arc<StopSignal>,
     record: Option<&Path>,
@@ -208,13 +210,14 @@ pub fn run_live(
     );
     let mut pipeline = Pipeline::new(config, models)?;
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
-    let lcm_sink = LcmSink::new()?;
+    let lcm_sink = LcmSink::new(url)?;
     let mut sink = match record {
         Some(path) => LiveSink::Recording(RecordingSink::create(lcm_sink, path, config)?),
         None => LiveSink::Bus(lcm_sink),
     };
-    let witness = open_witness();
+    let witness = open_witness(url);
     let receiver = spawn_receiver(
+        url.to_owned(),
         decoder.clone(),
         handover.clone(),
         clock.clone(),
@@ -239,7 +242,7 @@ pub fn run_live(
     let mut telemetry = Telemetry::new();
     tracing::info!(
         rate_hz = config.tick.rate_hz,
-        url = %crate::bus::current_url(),
+        url = %url,
         "ticking"
     );
     let totals = TickLoop {
@@ -290,19 +293,13 @@ pub fn run_live(
     })
 }
 
-/// The bus witness for a `udpm://` bus (`LCM_DEFAULT_URL`, liblcm's default when unset); `None`
-/// for other providers or when its socket cannot be opened (then `msgs_undelivered` stays 0).
-fn open_witness() -> Option<Witness> {
-    let url = crate::bus::current_url();
-    let url = if url.is_empty() {
-        "udpm://".into()
-    } else {
-        url
-    };
+/// The bus witness for a `udpm://` bus; `None` for other providers or when its socket cannot
+/// be opened (then `msgs_undelivered` stays 0).
+fn open_witness(url: &str) -> Option<Witness> {
     if !url.starts_with("udpm://") {
         return None;
     }
-    let Some((group, port)) = udpm_endpoint(&url) else {
+    let Some((group, port)) = udpm_endpoint(url) else {
         tracing::warn!(%url, "no bus witness for this udpm URL form: msgs_undelivered stays 0");
         return None;
     };

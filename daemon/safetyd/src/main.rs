@@ -129,13 +129,11 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
         Command::Run { config, record } => {
             let p = prepare(config.as_deref())?;
             let cfg = &p.config.config;
-            if std::env::var_os("LCM_DEFAULT_URL").is_none() {
-                // Single-threaded here: no other thread reads the environment yet.
-                std::env::set_var("LCM_DEFAULT_URL", &cfg.bus.default_url);
-            }
-            check_bus_policy(&gvf_safetyd::bus::current_url(), cfg)?;
+            let env_url = std::env::var_os("LCM_DEFAULT_URL");
+            let url = gvf_safetyd::bus::bus_url(env_url.as_deref(), &cfg.bus.default_url)?;
+            check_bus_policy(&url, cfg)?;
             let stop = install_stop_handler()?;
-            let report = run_live(cfg, p.models, stop, record.as_deref())?;
+            let report = run_live(cfg, &url, p.models, stop, record.as_deref())?;
             finish(cfg, &report.telemetry, Some(&report));
             Ok(())
         }

@@ -348,8 +348,8 @@ fn main() -> Result<()> {
     let (env, _) = bench_common::init_ort()?;
     let (radar, lidar) = (PathBuf::from(radar), PathBuf::from(lidar));
     let mut cases = Vec::new();
+    let url = gvf_tests::env_lcm_url();
     let on_private_bus = {
-        let url = std::env::var("LCM_DEFAULT_URL").unwrap_or_default();
         url.starts_with("udpm://")
             && url.contains("ttl=0")
             && std::env::var("GVF_NETNS_INSIDE").is_ok_and(|v| v == "1")
@@ -364,7 +364,7 @@ fn main() -> Result<()> {
             cases.push(case(&mut NullSink, "discard")?);
             if on_private_bus {
                 cases.push(case(
-                    &mut gvf_safetyd::bus::LcmSink::new()?,
+                    &mut gvf_safetyd::bus::LcmSink::new(&url)?,
                     "LcmSink udpm",
                 )?);
             }

@@ -23,8 +23,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use crate::sim_bus::RawBytes;
 use anyhow::{bail, Context, Result};
+use gvf_lcm::Lcm;
 use gvf_safetyd::clock::{Clock, MonotonicClock};
 use gvf_safetyd::Config;
 use gvf_tests::ChildGuard;
@@ -46,45 +46,27 @@ pub const PONG: &str = "BENCH_PONG";
 /// Size of the pong: an encoded `acc_command_t` (8-byte fingerprint + 37 bytes).
 pub const PONG_BYTES: usize = 45;
 
-/// Publishes borrowed bytes (the `lcm` crate copies them once, as for any message).
-struct RawOut<'a>(&'a [u8]);
-
-impl lcm::Message for RawOut<'_> {
-    fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
-        Ok(self.0.to_vec())
-    }
-    fn encode(&self, buffer: &mut dyn std::io::Write) -> std::io::Result<()> {
-        buffer.write_all(self.0)
-    }
-    fn decode(_buffer: &mut dyn std::io::Read) -> std::io::Result<Self> {
-        Err(std::io::Error::other("publish-only"))
-    }
-    fn size(&self) -> usize {
-        self.0.len()
-    }
-}
-
 fn be_i64(b: &[u8], at: usize) -> Option<i64> {
     b.get(at..at + 8)
         .map(|s| i64::from_be_bytes(s.try_into().expect("8 bytes")))
 }
 
-fn check_network_rule() -> Result<()> {
-    let url = std::env::var("LCM_DEFAULT_URL").unwrap_or_default();
+fn check_network_rule(url: &str) -> Result<()> {
     if !gvf_tests::in_private_netns() || !url.starts_with("udpm://") || !url.contains("ttl=0") {
         bail!("udpm only inside scripts/netns-run with ttl=0 (LCM_DEFAULT_URL={url:?})");
     }
     Ok(())
 }
 
-/// `gvf-tools bench pong`: answer every ping with a small pong until `duration_s` passes.
-pub fn pong(duration_s: f64) -> Result<()> {
-    check_network_rule()?;
-    let mut lcm = lcm::Lcm::new().context("lcm_create")?;
+/// `gvf-tools bench pong`: answer every ping on `url` with a small pong until `duration_s`
+/// passes.
+pub fn pong(url: &str, duration_s: f64) -> Result<()> {
+    check_network_rule(url)?;
+    let mut lcm = Lcm::new(url)?;
     let (tx, rx) = mpsc::channel::<Vec<u8>>();
-    lcm.subscribe(PING, move |m: RawBytes| {
-        let _ = tx.send(m.0);
-    });
+    lcm.subscribe(PING, move |m| {
+        let _ = tx.send(m.data.to_vec());
+    })?;
     let deadline = Instant::now() + Duration::from_secs_f64(duration_s);
     let mut reply = vec![0u8; PONG_BYTES];
     println!("READY");
@@ -92,7 +74,7 @@ pub fn pong(duration_s: f64) -> Result<()> {
         let _ = lcm.handle_timeout(Duration::from_millis(50));
         for ping in rx.try_iter() {
             reply[..8].copy_from_slice(&ping[..8.min(ping.len())]);
-            lcm.publish(PONG, &RawOut(&reply))?;
+            lcm.publish(PONG, &reply)?;
         }
     }
     Ok(())
@@ -107,6 +89,7 @@ enum Seen {
 }
 
 fn spawn_receiver(
+    url: String,
     clock: MonotonicClock,
     stop: Arc<AtomicBool>,
     tx: mpsc::Sender<Seen>,
@@ -115,43 +98,13 @@ fn spawn_receiver(
     let h = std::thread::Builder::new()
         .name("bench-bus-rx".into())
         .spawn(move || -> Result<()> {
-            let mut lcm = match lcm::Lcm::new() {
+            let mut lcm = match subscribed(&url, clock, tx) {
                 Ok(l) => l,
                 Err(e) => {
-                    let _ = ready_tx.send(Err(anyhow::anyhow!("lcm_create: {e}")));
+                    let _ = ready_tx.send(Err(e));
                     return Ok(());
                 }
             };
-            let t = tx.clone();
-            lcm.subscribe(channels::ACC_COMMAND, move |m: RawBytes| {
-                let at = clock.now_us();
-                if let Some(utime) = be_i64(&m.0, 8) {
-                    let _ = t.send(Seen::Acc { utime, at });
-                }
-            });
-            let t = tx.clone();
-            lcm.subscribe(channels::SAFETY_STATE, move |m: RawBytes| {
-                if let Ok(s) = SafetyState::decode(&m.0) {
-                    let _ = t.send(Seen::Safety {
-                        utime: s.utime,
-                        front_points: s.front_points,
-                    });
-                }
-            });
-            let t = tx.clone();
-            lcm.subscribe(channels::SENSOR_POINTS, move |m: RawBytes| {
-                let at = clock.now_us();
-                if let Some(utime) = be_i64(&m.0, 8) {
-                    let _ = t.send(Seen::OwnCloud { utime, at });
-                }
-            });
-            let t = tx;
-            lcm.subscribe(PONG, move |m: RawBytes| {
-                let at = clock.now_us();
-                if let Some(seq) = be_i64(&m.0, 0) {
-                    let _ = t.send(Seen::Pong { seq, at });
-                }
-            });
             let _ = ready_tx.send(Ok(()));
             while !stop.load(Ordering::Relaxed) {
                 let _ = lcm.handle_timeout(Duration::from_millis(20));
@@ -162,6 +115,45 @@ fn spawn_receiver(
         .recv()
         .context("bus receiver ended during set-up")??;
     Ok(h)
+}
+
+/// The receive thread's instance on `url`, its subscriptions reporting to `tx`.
+fn subscribed(url: &str, clock: MonotonicClock, tx: mpsc::Sender<Seen>) -> Result<Lcm> {
+    let mut lcm = Lcm::new(url)?;
+    let t = tx.clone();
+    lcm.subscribe(channels::ACC_COMMAND, move |m| {
+        let at = clock.now_us();
+        if let Some(utime) = be_i64(m.data, 8) {
+            let _ = t.send(Seen::Acc { utime, at });
+        }
+    })?;
+    let t = tx.clone();
+    lcm.subscribe_message(
+        channels::SAFETY_STATE,
+        move |_, m: Result<&SafetyState, _>| {
+            if let Ok(s) = m {
+                let _ = t.send(Seen::Safety {
+                    utime: s.utime,
+                    front_points: s.front_points,
+                });
+            }
+        },
+    )?;
+    let t = tx.clone();
+    lcm.subscribe(channels::SENSOR_POINTS, move |m| {
+        let at = clock.now_us();
+        if let Some(utime) = be_i64(m.data, 8) {
+            let _ = t.send(Seen::OwnCloud { utime, at });
+        }
+    })?;
+    let t = tx;
+    lcm.subscribe(PONG, move |m| {
+        let at = clock.now_us();
+        if let Some(seq) = be_i64(m.data, 0) {
+            let _ = t.send(Seen::Pong { seq, at });
+        }
+    })?;
+    Ok(lcm)
 }
 
 /// The cloud of cycle `k`: `k mod 7 + 1` points in the front box, the rest well outside.
@@ -226,6 +218,8 @@ pub struct BusOptions {
     pub duration_s: f64,
     /// Publish lead before the tick, µs.
     pub lead_us: i64,
+    /// The LCM URL (udpm with ttl 0, inside the run's namespace).
+    pub url: String,
 }
 
 /// One bus run's result.
@@ -291,7 +285,7 @@ pub fn run_one(
     o: &BusOptions,
     out_dir: &Path,
 ) -> Result<BusResult> {
-    check_network_rule()?;
+    check_network_rule(&o.url)?;
     let dir = out_dir.join(format!("bus-{}", o.label));
     std::fs::create_dir_all(&dir)?;
     let mut config: Config = daemon_config(models, 20.0, false);
@@ -314,6 +308,7 @@ pub fn run_one(
         .arg("run")
         .arg("--config")
         .arg(&cfg_path)
+        .env("LCM_DEFAULT_URL", &o.url)
         .env("RUST_LOG", "warn")
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(dir.join("daemon.stdout.txt"))?)
@@ -323,6 +318,7 @@ pub fn run_one(
     pong_cmd
         .args(["bench", "pong", "--duration"])
         .arg(format!("{}", o.duration_s + 30.0))
+        .env("LCM_DEFAULT_URL", &o.url)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(dir.join("pong.stderr.txt"))?);
@@ -332,8 +328,8 @@ pub fn run_one(
     let offset0 = wall_minus_mono();
     let stop = Arc::new(AtomicBool::new(false));
     let (tx, rx) = mpsc::channel();
-    let receiver = spawn_receiver(clock, stop.clone(), tx)?;
-    let mut lcm = lcm::Lcm::new().context("lcm_create")?;
+    let receiver = spawn_receiver(o.url.clone(), clock, stop.clone(), tx)?;
+    let mut lcm = Lcm::new(&o.url)?;
 
     // Wait for the daemon's first command (models loaded, ticking).
     let ready = Instant::now();
@@ -375,12 +371,12 @@ pub fn run_one(
         ego_buf.clear();
         ego.encode_into(&mut ego_buf);
         clock.sleep_until_us(tick_us - o.lead_us);
-        lcm.publish(channels::EGO_STATE, &RawOut(&ego_buf))?;
+        lcm.publish(channels::EGO_STATE, &ego_buf)?;
         let t_pub = clock.now_us();
-        lcm.publish(channels::SENSOR_POINTS, &RawOut(&bytes))?;
+        lcm.publish(channels::SENSOR_POINTS, &bytes)?;
         clock.sleep_until_us(tick_us + period_us / 2);
         let t_ping = clock.now_us();
-        lcm.publish(PING, &RawOut(&ping))?;
+        lcm.publish(PING, &ping)?;
         plan.push((tick_us, t_pub, t_ping));
     }
     std::thread::sleep(Duration::from_millis(300));
@@ -456,7 +452,7 @@ pub fn run_one(
         label: o.label.clone(),
         points: o.points,
         cloud_bytes,
-        url: std::env::var("LCM_DEFAULT_URL").unwrap_or_default(),
+        url: o.url.clone(),
         rmem_max: std::fs::read_to_string("/proc/sys/net/core/rmem_max")
             .ok()
             .and_then(|s| s.trim().parse().ok())

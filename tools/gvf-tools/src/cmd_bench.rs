@@ -272,6 +272,7 @@ fn bus(a: &BenchArgs) -> Result<()> {
             points,
             duration_s: duration(a),
             lead_us,
+            url: gvf_tests::env_lcm_url(),
         };
         r.push(bench_bus::run_one(&models, &daemon, &o, &a.out_dir)?);
     }
@@ -298,7 +299,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Part::Alloc => alloc(a),
         Part::Bus => bus(a),
         Part::Report => report(&a.out_dir),
-        Part::Pong => bench_bus::pong(duration(a) + 30.0),
+        Part::Pong => bench_bus::pong(&gvf_tests::env_lcm_url(), duration(a) + 30.0),
         Part::All => {
             stages(a)?;
             replay(a)?;

@@ -118,6 +118,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 lidar,
                 lockstep: args.lockstep,
                 lockstep_timeout_s: args.lockstep_timeout,
+                bus_url: gvf_tests::env_lcm_url(),
             };
             let summary = run_closed_loop(&spec, args.seed, &opts, |t| {
                 samples.push(PlotSample::from(t))

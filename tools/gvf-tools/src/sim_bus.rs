@@ -3,8 +3,9 @@
 //! lockstep (one step per ACC_COMMAND computed from that step's EGO_STATE: a command whose
 //! `ego_utime` is older answers an earlier step and is dropped; a step not answered within
 //! [`REPUBLISH_AFTER`] is published again, so a daemon that missed it, e.g. while it was
-//! still loading its models, picks it up). The `lcm` crate takes its provider from
-//! LCM_DEFAULT_URL; `udpm://` is refused outside a private namespace (scripts/netns-run).
+//! still loading its models, picks it up). The bus URL comes from the command
+//! ([`ClosedLoopOptions::bus_url`]); `udpm://` is refused outside a private namespace
+//! (scripts/netns-run).
 
 use anyhow::{bail, Context, Result};
 use gvf_sim::msgs::{ego_state_msg, fill_point_cloud, sim_truth_msg, EPOCH_BASE_US};
@@ -12,35 +13,8 @@ use gvf_sim::sensors::{default_rig, default_rig_with_lidar, SensorFrame};
 use gvf_sim::world::STEP_US;
 use gvf_sim::{CollisionKind, EgoCommand, ScenarioSpec, Truth, World};
 use msg_types::{channels, AccCommand, LcmMessage};
-use std::cell::RefCell;
 use std::collections::VecDeque;
-use std::io::{Read, Write};
-use std::rc::Rc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-
-/// Any message as raw bytes (fingerprint + body); decoding is done with `msg_types`.
-#[derive(Debug, Clone, Default)]
-pub struct RawBytes(pub Vec<u8>);
-
-impl lcm::Message for RawBytes {
-    fn encode_with_hash(&self) -> std::io::Result<Vec<u8>> {
-        Ok(self.0.clone())
-    }
-    fn decode_with_hash(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        let mut v = Vec::new();
-        buffer.read_to_end(&mut v)?;
-        Ok(RawBytes(v))
-    }
-    fn encode(&self, buffer: &mut dyn Write) -> std::io::Result<()> {
-        buffer.write_all(&self.0)
-    }
-    fn decode(buffer: &mut dyn Read) -> std::io::Result<Self> {
-        Self::decode_with_hash(buffer)
-    }
-    fn size(&self) -> usize {
-        self.0.len()
-    }
-}
 
 /// Lockstep: publish the step's messages again when no command has answered them this long.
 pub const REPUBLISH_AFTER: Duration = Duration::from_millis(200);
@@ -51,6 +25,8 @@ pub struct ClosedLoopOptions {
     pub lidar: Option<(usize, usize)>,
     pub lockstep: bool,
     pub lockstep_timeout_s: f64,
+    /// The LCM URL (`gvf-tools sim` takes `LCM_DEFAULT_URL`).
+    pub bus_url: String,
 }
 
 /// What a closed-loop run did.
@@ -68,11 +44,10 @@ pub struct ClosedLoopSummary {
 }
 
 /// Refuse a multicast bus outside the private namespace of scripts/netns-run.
-fn check_bus_url() -> Result<()> {
-    let url = std::env::var("LCM_DEFAULT_URL").unwrap_or_default();
+fn check_bus_url(url: &str) -> Result<()> {
     let inside = std::env::var("GVF_NETNS_INSIDE").is_ok_and(|v| v == "1");
     let allowed = std::env::var("GVF_SIM_ALLOW_UDPM").is_ok_and(|v| v == "1");
-    if (url.is_empty() || url.starts_with("udpm://")) && !inside && !allowed {
+    if url.starts_with("udpm://") && !inside && !allowed {
         bail!(
             "LCM_DEFAULT_URL is {:?}: multicast only inside a private namespace (scripts/netns-run gvf-tools sim ...), \
              or set GVF_SIM_ALLOW_UDPM=1 on a vehicle network",
@@ -92,7 +67,7 @@ fn wall_clock_us() -> i64 {
 /// are reused from step to step (a LIDAR cloud is megabytes).
 #[derive(Default)]
 struct StepMessages {
-    msgs: Vec<(&'static str, RawBytes)>,
+    msgs: Vec<(&'static str, Vec<u8>)>,
     len: usize,
 }
 
@@ -104,16 +79,16 @@ impl StepMessages {
     /// An empty buffer for the next message, on `channel`.
     fn next(&mut self, channel: &'static str) -> &mut Vec<u8> {
         if self.len == self.msgs.len() {
-            self.msgs.push((channel, RawBytes::default()));
+            self.msgs.push((channel, Vec::new()));
         }
         let (c, bytes) = &mut self.msgs[self.len];
         self.len += 1;
         *c = channel;
-        bytes.0.clear();
-        &mut bytes.0
+        bytes.clear();
+        bytes
     }
 
-    fn publish(&self, lcm: &mut lcm::Lcm) -> Result<()> {
+    fn publish(&self, lcm: &mut gvf_lcm::Lcm) -> Result<()> {
         for (channel, bytes) in &self.msgs[..self.len] {
             lcm.publish(channel, bytes)?;
         }
@@ -157,17 +132,20 @@ pub fn run_closed_loop(
     opts: &ClosedLoopOptions,
     mut on_step: impl FnMut(&Truth),
 ) -> Result<ClosedLoopSummary> {
-    check_bus_url()?;
-    let mut lcm = lcm::Lcm::new().context("LCM instance (LCM_DEFAULT_URL)")?;
-    let inbox: Rc<RefCell<VecDeque<AccCommand>>> = Rc::new(RefCell::new(VecDeque::new()));
-    let sink = inbox.clone();
-    lcm.subscribe(
+    check_bus_url(&opts.bus_url)?;
+    let mut lcm = gvf_lcm::Lcm::new(&opts.bus_url).context("LCM instance")?;
+    // The handler runs inside `handle_timeout`; the loop moves its commands to the inbox.
+    let (command_tx, commands) = std::sync::mpsc::channel();
+    lcm.subscribe_message(
         channels::ACC_COMMAND,
-        move |raw: RawBytes| match AccCommand::decode(&raw.0) {
-            Ok(m) => sink.borrow_mut().push_back(m),
+        move |_, m: Result<&AccCommand, _>| match m {
+            Ok(m) => {
+                let _ = command_tx.send(m.clone());
+            }
             Err(e) => tracing::warn!("undecodable ACC_COMMAND: {e}"),
         },
-    );
+    )?;
+    let mut inbox: VecDeque<AccCommand> = VecDeque::new();
     let rig = match opts.lidar {
         Some((b, c)) => default_rig_with_lidar(b, c),
         None => default_rig(),
@@ -212,7 +190,7 @@ pub fn run_closed_loop(
                 Instant::now() + Duration::from_secs_f64(opts.lockstep_timeout_s.max(0.001));
             let mut republish_at = Instant::now() + REPUBLISH_AFTER;
             let cmd = loop {
-                if let Some(c) = take_answer(&mut inbox.borrow_mut(), ego.utime, &mut s)? {
+                if let Some(c) = take_answer(&mut inbox, ego.utime, &mut s)? {
                     break c;
                 }
                 let now = Instant::now();
@@ -228,12 +206,13 @@ pub fn run_closed_loop(
                         opts.lockstep_timeout_s
                     );
                 }
-                // Err = timeout; loop re-checks the inbox and the deadline.
+                // Whatever the outcome, the loop re-checks the inbox and the deadline.
                 let _ = lcm.handle_timeout(
                     (deadline - now)
                         .min(republish_at.saturating_duration_since(now))
                         .max(Duration::from_millis(1)),
                 );
+                inbox.extend(commands.try_iter());
             };
             target_mps = cmd.target_speed_mps;
         } else {
@@ -245,12 +224,12 @@ pub fn run_closed_loop(
                 }
                 let _ = lcm.handle_timeout(next - now);
             }
-            let mut q = inbox.borrow_mut();
-            s.commands += q.len() as u64;
-            if let Some(cmd) = q.pop_back() {
+            inbox.extend(commands.try_iter());
+            s.commands += inbox.len() as u64;
+            if let Some(cmd) = inbox.pop_back() {
                 target_mps = cmd.target_speed_mps;
             }
-            q.clear();
+            inbox.clear();
         }
         if !target_mps.is_finite() {
             tracing::warn!("non-finite ACC_COMMAND target; braking to a stop");
