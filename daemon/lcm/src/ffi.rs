@@ -1,6 +1,6 @@
-//! The part of liblcm's public C API (`lcm/lcm.h`) the daemon calls directly: instances,
-//! publishing, and raw subscriptions with their queue sizes. Used by [`crate::lcm_publish`] and
-//! [`crate::lcm_receive`].
+//! The part of liblcm's public C API (`lcm/lcm.h`, LCM 1.3) this crate calls: instances,
+//! publishing, raw subscriptions with their queue limits, handling and the notification
+//! descriptor. Linked against the system `liblcm`.
 
 use std::ffi::{c_char, c_int, c_uint, c_void};
 
@@ -33,10 +33,14 @@ pub struct LcmRecvBuf {
 pub type LcmMsgHandler =
     unsafe extern "C" fn(rbuf: *const LcmRecvBuf, channel: *const c_char, user: *mut c_void);
 
+/// liblcm's largest message (`LCM_MAX_MESSAGE_SIZE`, 256 MiB).
+pub const LCM_MAX_MESSAGE_SIZE: u32 = 1 << 28;
+
 #[link(name = "lcm")]
 extern "C" {
     pub fn lcm_create(provider: *const c_char) -> *mut LcmT;
     pub fn lcm_destroy(lcm: *mut LcmT);
+    pub fn lcm_get_fileno(lcm: *mut LcmT) -> c_int;
     pub fn lcm_publish(
         lcm: *mut LcmT,
         channel: *const c_char,
@@ -54,5 +58,6 @@ extern "C" {
         sub: *mut LcmSubscriptionT,
         num_messages: c_int,
     ) -> c_int;
+    pub fn lcm_handle(lcm: *mut LcmT) -> c_int;
     pub fn lcm_handle_timeout(lcm: *mut LcmT, timeout_millis: c_int) -> c_int;
 }
