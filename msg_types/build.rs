@@ -9,9 +9,11 @@
 //! (`x[n]`), and `const` declarations of the integer and float types. Comments (`//` and
 //! `/* */`) directly above the `package`/`struct` line become the struct's doc comment;
 //! comment lines directly above a member or const (lcm-gen's convention, so its Python and
-//! C docs agree) and a comment at the end of its line become its doc comment. Anything
-//! else is a build error naming the file and line. Also generates the test-only types of
-//! `msg_types/lcm_test/*.lcm` into `$OUT_DIR/generated_test.rs` (`msg_types::test_types`).
+//! C docs agree) and a comment at the end of its line become its doc comment; a member or
+//! const without one gets a generated sentence naming it and its LCM type, so every
+//! generated public item is documented. Anything else is a build error naming the file and
+//! line. Also generates the test-only types of `msg_types/lcm_test/*.lcm` into
+//! `$OUT_DIR/generated_test.rs` (`msg_types::test_types`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -548,6 +550,41 @@ fn doc_lines(out: &mut String, indent: &str, doc: &[String]) {
     }
 }
 
+/// A member's doc lines: its comment from the `.lcm` file (or, without one, a sentence
+/// naming the member and its LCM type `full`), then what an array length member sizes or
+/// which member sizes a variable-length array.
+fn member_doc(s: &Struct, full: &str, m: &Member) -> Vec<String> {
+    let mut doc = if m.doc.is_empty() {
+        vec![format!(
+            "Member `{}` (`{}`) of LCM type `{full}`.",
+            m.name, m.ty
+        )]
+    } else {
+        m.doc.clone()
+    };
+    let sized: Vec<String> = s
+        .members
+        .iter()
+        .filter(|a| matches!(&a.dim, Some(Dim::Var(n)) if *n == m.name))
+        .map(|a| format!("`{}`", a.name))
+        .collect();
+    let note = match &m.dim {
+        Some(Dim::Var(n)) => Some(format!(
+            "Variable-length array: `{n}` elements go on the wire."
+        )),
+        None if !sized.is_empty() => Some(format!(
+            "Array length member: the element count of {} on the wire.",
+            sized.join(", ")
+        )),
+        _ => None,
+    };
+    if let Some(note) = note {
+        doc.push(String::new());
+        doc.push(note);
+    }
+    doc
+}
+
 fn rust_field_type(m: &Member) -> String {
     let t = rust_type(&m.ty).expect("checked");
     match &m.dim {
@@ -657,16 +694,7 @@ fn gen_struct(o: &mut String, s: &Struct) {
     let _ = writeln!(o, "#[derive(Debug, Clone, PartialEq, Default)]");
     let _ = writeln!(o, "pub struct {rname} {{");
     for (f, m) in &fields {
-        doc_lines(o, "    ", &m.doc);
-        if let Some(Dim::Var(n)) = &m.dim {
-            if !m.doc.is_empty() {
-                let _ = writeln!(o, "    ///");
-            }
-            let _ = writeln!(
-                o,
-                "    /// Variable-length array: `{n}` elements go on the wire."
-            );
-        }
+        doc_lines(o, "    ", &member_doc(s, &full_dotless, m));
         let _ = writeln!(o, "    pub {f}: {},", rust_field_type(m));
     }
     let _ = writeln!(o, "}}");
@@ -675,7 +703,11 @@ fn gen_struct(o: &mut String, s: &Struct) {
     // --- consts and helpers
     let _ = writeln!(o, "impl {rname} {{");
     for c in &s.consts {
-        doc_lines(o, "    ", &c.doc);
+        if c.doc.is_empty() {
+            let _ = writeln!(o, "    /// LCM const `{}` of `{full_dotless}`.", c.name);
+        } else {
+            doc_lines(o, "    ", &c.doc);
+        }
         let t = rust_type(&c.ty).expect("checked");
         let v = if matches!(c.ty.as_str(), "float" | "double") && !c.value.contains(['.', 'e', 'E'])
         {
@@ -872,7 +904,8 @@ fn gen_struct(o: &mut String, s: &Struct) {
     let _ = writeln!(o);
 }
 
-/// Self-check of the hash port against the example measured with lcm-gen 1.3.1 and 1.5.3.
+/// Self-check of the hash port against the example measured with lcm-gen 1.3.1 and 1.5.3,
+/// and of where member docs come from (comment above, comment on the line, or generated).
 fn self_check() {
     let s = parse_file(
         "package p; struct point_t { int64_t utime; int32_t n; float x[n]; }",
@@ -888,5 +921,24 @@ fn self_check() {
         wire_fingerprint(base_hash(&s[0])),
         0x34d61146c8078e83,
         "fingerprint rotation is wrong"
+    );
+    let s = parse_file(
+        "struct d_t {\n  // above\n  int8_t a;\n  int8_t b; // on the line\n  int8_t c;\n}",
+        "self-check",
+    )
+    .expect("self-check parses");
+    let docs: Vec<Vec<String>> = s[0]
+        .members
+        .iter()
+        .map(|m| member_doc(&s[0], "d_t", m))
+        .collect();
+    assert_eq!(
+        docs,
+        [
+            vec!["above".to_string()],
+            vec!["on the line".to_string()],
+            vec!["Member `c` (`int8_t`) of LCM type `d_t`.".to_string()],
+        ],
+        "member docs are attached wrongly"
     );
 }
