@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 
 /// A value that can be written as JSON.
 pub trait ToJson {
+    /// Appends `self` as one JSON value to `out`.
     fn write_json(&self, out: &mut String);
 }
 
@@ -112,11 +113,13 @@ pub struct ObjectWriter<'a> {
 }
 
 impl<'a> ObjectWriter<'a> {
+    /// Starts an object: appends `{` to `out`.
     pub fn new(out: &'a mut String) -> Self {
         out.push('{');
         ObjectWriter { out, first: true }
     }
 
+    /// Appends the member `name: value` (with the separating comma after the first).
     pub fn field<T: ToJson + ?Sized>(&mut self, name: &str, value: &T) {
         if !self.first {
             self.out.push(',');
@@ -127,6 +130,7 @@ impl<'a> ObjectWriter<'a> {
         value.write_json(self.out);
     }
 
+    /// Closes the object: appends `}`.
     pub fn end(self) {
         self.out.push('}');
     }

@@ -107,18 +107,28 @@ pub enum DecodeErrorKind {
 pub enum DecodeError {
     /// The first 8 bytes are not this type's fingerprint.
     #[error("bad fingerprint: expected {expected:#018x}, found {found:#018x}")]
-    BadFingerprint { expected: u64, found: u64 },
+    BadFingerprint {
+        /// This type's fingerprint ([`LcmMessage::FINGERPRINT`]).
+        expected: u64,
+        /// The first 8 bytes of the buffer, big-endian.
+        found: u64,
+    },
     /// Not enough bytes left for `field`.
     #[error("truncated at {field}: needed {needed} bytes, {available} available")]
     Truncated {
+        /// The member being read, as `type_t.member` (or `fingerprint`).
         field: &'static str,
+        /// Bytes the member needs.
         needed: usize,
+        /// Bytes left in the buffer.
         available: usize,
     },
     /// The bytes contradict themselves at `field`.
     #[error("inconsistent {field}: {reason}")]
     Inconsistent {
+        /// The member being read, as `type_t.member` (or the type name for trailing bytes).
         field: &'static str,
+        /// What is wrong, e.g. `"negative array length"`.
         reason: &'static str,
     },
 }

@@ -26,9 +26,11 @@ pub const DEFAULT_MAX_DATA_LEN: usize = 64 << 20;
 /// One event of a log.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct LogEvent {
+    /// Event number from the header ([`LogWriter`] counts them from 0).
     pub event_number: i64,
     /// Receive time, microseconds since the epoch.
     pub utime: i64,
+    /// The LCM channel the message was published on.
     pub channel: String,
     /// The encoded message (fingerprint + body).
     pub data: Vec<u8>,
@@ -57,6 +59,7 @@ impl LogWriter<File> {
 }
 
 impl<W: Write> LogWriter<W> {
+    /// A writer that appends events to `inner`, numbering them from 0.
     pub fn new(inner: W) -> Self {
         LogWriter {
             inner,
@@ -113,10 +116,12 @@ impl<W: Write> LogWriter<W> {
         self.write_event(utime, channel, &data)
     }
 
+    /// Flushes the underlying writer.
     pub fn flush(&mut self) -> io::Result<()> {
         self.inner.flush()
     }
 
+    /// The underlying writer.
     pub fn get_ref(&self) -> &W {
         &self.inner
     }
@@ -174,6 +179,7 @@ pub struct LogReader<R: Read> {
 }
 
 impl LogReader<File> {
+    /// Opens a log file for reading with the default [`LogLimits`].
     pub fn open(path: impl AsRef<Path>) -> io::Result<Self> {
         Ok(LogReader::new(File::open(path)?))
     }
@@ -182,10 +188,12 @@ impl LogReader<File> {
 const CHUNK: usize = 64 << 10;
 
 impl<R: Read> LogReader<R> {
+    /// A reader of `inner` with the default [`LogLimits`].
     pub fn new(inner: R) -> Self {
         Self::with_limits(inner, LogLimits::default())
     }
 
+    /// A reader of `inner` that treats events beyond `limits` as damage.
     pub fn with_limits(inner: R, limits: LogLimits) -> Self {
         LogReader {
             inner,
@@ -199,6 +207,7 @@ impl<R: Read> LogReader<R> {
         }
     }
 
+    /// Events read and damage skipped so far.
     pub fn stats(&self) -> LogStats {
         self.stats
     }

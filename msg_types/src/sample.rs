@@ -5,14 +5,23 @@
 
 /// A source of field values.
 pub trait Sampler {
+    /// A value for an `int8_t` member.
     fn int8(&mut self) -> i8;
+    /// A value for an `int16_t` member.
     fn int16(&mut self) -> i16;
+    /// A value for an `int32_t` member.
     fn int32(&mut self) -> i32;
+    /// A value for an `int64_t` member.
     fn int64(&mut self) -> i64;
+    /// A value for a `float` member (finite or not, as the sampler's [`FloatMode`] says).
     fn float(&mut self) -> f32;
+    /// A value for a `double` member (finite or not, as the sampler's [`FloatMode`] says).
     fn double(&mut self) -> f64;
+    /// A value for a `boolean` member.
     fn boolean(&mut self) -> bool;
+    /// A value for a `byte` member.
     fn byte(&mut self) -> u8;
+    /// A value for a `string` member.
     fn string(&mut self) -> String;
     /// A variable array's length, at most `max` (the length member type's maximum).
     fn len(&mut self, max: usize) -> usize;
@@ -20,6 +29,8 @@ pub trait Sampler {
 
 /// A type that can be filled from a [`Sampler`].
 pub trait Sample: Sized {
+    /// A message whose fields are drawn from `s` in member order, each variable array as
+    /// long as the length member drawn for it.
     fn sample(s: &mut dyn Sampler) -> Self;
 }
 
@@ -40,10 +51,13 @@ pub struct SeededSampler {
     pub max_len: usize,
     /// Largest string length in bytes.
     pub max_string: usize,
+    /// How `float` and `double` values are drawn.
     pub floats: FloatMode,
 }
 
 impl SeededSampler {
+    /// A sampler seeded with `seed`: arrays of at most 64 elements, strings of at most 24
+    /// bytes, finite floats.
     pub fn new(seed: u64) -> Self {
         SeededSampler {
             state: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
@@ -53,16 +67,19 @@ impl SeededSampler {
         }
     }
 
+    /// The same sampler with arrays of at most `max_len` elements.
     pub fn with_max_len(mut self, max_len: usize) -> Self {
         self.max_len = max_len;
         self
     }
 
+    /// The same sampler drawing floats as `floats` says.
     pub fn with_floats(mut self, floats: FloatMode) -> Self {
         self.floats = floats;
         self
     }
 
+    /// The next raw 64-bit output of the generator (advances it).
     pub fn next_u64(&mut self) -> u64 {
         let mut x = self.state;
         x ^= x >> 12;
@@ -174,10 +191,13 @@ pub struct ByteSampler<'a> {
     pos: usize,
     /// Largest array length drawn.
     pub max_len: usize,
+    /// How `float` and `double` values are drawn.
     pub floats: FloatMode,
 }
 
 impl<'a> ByteSampler<'a> {
+    /// A sampler drawing from `bytes`, with arrays of at most `max_len` elements and floats
+    /// drawn as `floats` says.
     pub fn new(bytes: &'a [u8], max_len: usize, floats: FloatMode) -> Self {
         ByteSampler {
             bytes,

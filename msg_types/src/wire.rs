@@ -11,6 +11,7 @@ pub struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
+    /// A reader at the start of `buf`.
     pub fn new(buf: &'a [u8]) -> Self {
         Reader { buf, pos: 0 }
     }
@@ -67,7 +68,9 @@ impl<'a> Reader<'a> {
 pub trait Field: Default {
     /// The fewest bytes one value takes on the wire (bounds array pre-allocation).
     const MIN_WIRE_LEN: usize;
+    /// Bytes this value takes on the wire.
     fn wire_len(&self) -> usize;
+    /// Appends this value's encoding to `out`.
     fn put(&self, out: &mut Vec<u8>);
     /// Decodes into `self`, reusing its capacity where it has any.
     fn get_into(&mut self, r: &mut Reader<'_>, field: &'static str) -> Result<(), DecodeError>;
@@ -278,16 +281,19 @@ pub fn get_array_into<T: Field>(
     T::get_vec_into(v, r, count as usize, field)
 }
 
+/// Wire length of a fixed-size array.
 pub fn fixed_array_len<T: Field, const N: usize>(v: &[T; N]) -> usize {
     v.iter().map(Field::wire_len).sum()
 }
 
+/// Writes every element of a fixed-size array.
 pub fn put_fixed_array<T: Field, const N: usize>(out: &mut Vec<u8>, v: &[T; N]) {
     for x in v {
         x.put(out);
     }
 }
 
+/// Decodes `N` elements into a fixed-size array, reusing each element's capacity.
 pub fn get_fixed_array_into<T: Field, const N: usize>(
     v: &mut [T; N],
     r: &mut Reader<'_>,

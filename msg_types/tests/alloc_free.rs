@@ -24,20 +24,30 @@ fn note() {
     }
 }
 
+// SAFETY: every method forwards its arguments unchanged to `System`, which upholds the
+// `GlobalAlloc` contract; the counting in `note` neither allocates nor unwinds (an atomic add
+// and a thread-local read that tolerates a destroyed slot via `try_with`).
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         note();
+        // SAFETY: the caller upholds `alloc`'s contract for `l` (non-zero size), which is
+        // exactly what `System.alloc` requires.
         unsafe { System.alloc(l) }
     }
     unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
         note();
+        // SAFETY: as for `alloc`: the caller's `l` meets `System.alloc_zeroed`'s contract.
         unsafe { System.alloc_zeroed(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: `p` was allocated by this allocator with `l`, i.e. by `System` (every
+        // allocation is forwarded there), as `System.dealloc` requires.
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
         note();
+        // SAFETY: `p` came from `System` with layout `l` (all allocations are forwarded) and
+        // the caller guarantees `n` is a valid non-zero size for `l`'s alignment.
         unsafe { System.realloc(p, l, n) }
     }
 }
