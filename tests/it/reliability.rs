@@ -1586,7 +1586,7 @@ fn ttl_policy_sees_the_ttl_liblcm_uses() {
         "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=65536&ttl=3",
     ] {
         assert!(
-            gvf_safetyd::live::check_bus_policy(url, &c).is_err(),
+            gvf_safetyd::run::check_bus_policy(url, &c).is_err(),
             "{url} passes the TTL 0 policy"
         );
     }
@@ -1667,8 +1667,8 @@ fn starved_receive_with(
     n: i64,
     unknown: usize,
 ) -> (gvf_safetyd::input::InputCounts, Option<i64>) {
-    use gvf_safetyd::clock::{Clock, MockClock};
     use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
+    use gvf_safetyd::run::{Clock, MockClock};
     use std::sync::Arc;
 
     let config = Config::default();
@@ -1685,9 +1685,9 @@ fn starved_receive_with(
         lcm_queue_messages,
     )
     .unwrap();
-    let (group, port) = gvf_safetyd::lcm_witness::udpm_endpoint(BIG_URL).unwrap();
-    let stop = Arc::new(gvf_safetyd::stop::StopSignal::default());
-    let witness = gvf_safetyd::lcm_witness::Witness::open(group, port)
+    let (group, port) = gvf_safetyd::bus::udpm_endpoint(BIG_URL).unwrap();
+    let stop = Arc::new(gvf_safetyd::run::StopSignal::default());
+    let witness = gvf_safetyd::bus::Witness::open(group, port)
         .unwrap()
         .spawn(decoder.clone(), stop.clone())
         .unwrap();

@@ -13,9 +13,9 @@ use msg_types::{AccCommand, LcmMessage, PointCloud, RearAlert as RearAlertMsg};
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{InputCounters, InputDecoder};
-use crate::pipeline::{Models, Pipeline, TickContext};
-use crate::sink::VecSink;
-use crate::telemetry::Telemetry;
+use crate::output::Telemetry;
+use crate::output::VecSink;
+use crate::stages::{Models, Pipeline, TickContext};
 
 /// The demo's scenarios.
 pub const DEMO_SCENARIOS: [&str; 2] = ["emergency-stop", "follow-and-stop"];

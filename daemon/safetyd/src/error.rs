@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use crate::bus::BusError;
 use crate::config::ConfigError;
 use crate::model::ModelError;
-use crate::ort_lib::OrtLibError;
+use crate::model::OrtLibError;
 
 /// Exit code of a run that could not start.
 pub const EXIT_NOT_STARTED: i32 = 2;

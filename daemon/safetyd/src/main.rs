@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand};
-use gvf_safetyd::live::{check_bus_policy, run_live, RunReport};
-use gvf_safetyd::replay::{run_replay, ReplayOptions};
+use gvf_safetyd::output::Telemetry;
+use gvf_safetyd::run::StopSignal;
+use gvf_safetyd::run::{check_bus_policy, run_live, RunReport};
+use gvf_safetyd::run::{run_replay, ReplayOptions};
 use gvf_safetyd::setup::prepare;
-use gvf_safetyd::stop::StopSignal;
-use gvf_safetyd::telemetry::Telemetry;
 use gvf_safetyd::{Config, DaemonError};
 
 #[derive(Parser, Debug)]

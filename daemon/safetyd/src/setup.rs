@@ -5,8 +5,8 @@ use std::path::Path;
 
 use crate::config::{self, Config};
 use crate::error::DaemonError;
-use crate::ort_lib::init_onnxruntime;
-use crate::pipeline::Models;
+use crate::model::init_onnxruntime;
+use crate::stages::Models;
 
 /// The config and the verified models.
 #[derive(Debug)]

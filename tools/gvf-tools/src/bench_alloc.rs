@@ -31,9 +31,9 @@ use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::Cumulant;
 use gvf_safetyd::input::{InputCounters, InputDecoder};
 use gvf_safetyd::model::{GvfModel, InferenceEngine};
-use gvf_safetyd::pipeline::{Models, Pipeline, TickContext};
-use gvf_safetyd::sink::OutputSink;
-use gvf_safetyd::telemetry::Telemetry;
+use gvf_safetyd::output::OutputSink;
+use gvf_safetyd::output::Telemetry;
+use gvf_safetyd::stages::{Models, Pipeline, TickContext};
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;
 

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use gvf_lcm::Lcm;
-use gvf_safetyd::clock::{Clock, MonotonicClock};
+use gvf_safetyd::run::{Clock, MonotonicClock};
 use gvf_safetyd::Config;
 use gvf_tests::ChildGuard;
 use msg_types::{channels, EgoState, LcmMessage, PointCloud, SafetyState};

@@ -170,7 +170,7 @@ pub fn pct(h: &Histogram<u64>) -> Pct {
 pub fn write_hgrm(dir: &Path, name: &str, h: &Histogram<u64>) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     let path = dir.join(format!("{name}.hgrm"));
-    std::fs::write(&path, gvf_safetyd::telemetry::percentile_distribution(h))
+    std::fs::write(&path, gvf_safetyd::output::percentile_distribution(h))
         .with_context(|| format!("write {}", path.display()))?;
     Ok(path)
 }

@@ -2,7 +2,7 @@
 //! on a recorded log, beside `cyclictest` (Debian `rt-tests`) at the same interval and
 //! scheduling policy, run at the same time.
 //!
-//! The tick side is the daemon's own loop, `gvf_safetyd::tick_loop::TickLoop` (the one
+//! The tick side is the daemon's own loop, `gvf_safetyd::run::TickLoop` (the one
 //! `run_live` runs): `MonotonicClock`, `Schedule` (absolute deadlines), `HandOver`,
 //! `Pipeline::tick`, `Telemetry`, `monitor_stats_t` every second. Only the two ends differ: a feeder thread plays the log in real time into the hand-over (decoding
 //! with the daemon's `InputDecoder`, as the receive thread does; message `utime`s are rebased
@@ -18,14 +18,14 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use gvf_safetyd::bus::HandOver;
-use gvf_safetyd::clock::{Clock, MonotonicClock};
 use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
-use gvf_safetyd::live::HandOverSource;
-use gvf_safetyd::pipeline::{Models, Pipeline};
-use gvf_safetyd::sink::OutputSink;
-use gvf_safetyd::stop::StopSignal;
-use gvf_safetyd::telemetry::Telemetry;
-use gvf_safetyd::tick_loop::{RealTime, TickLoop};
+use gvf_safetyd::output::OutputSink;
+use gvf_safetyd::output::Telemetry;
+use gvf_safetyd::run::HandOverSource;
+use gvf_safetyd::run::StopSignal;
+use gvf_safetyd::run::{Clock, MonotonicClock};
+use gvf_safetyd::run::{RealTime, TickLoop};
+use gvf_safetyd::stages::{Models, Pipeline};
 use gvf_safetyd::Config;
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;

@@ -1,5 +1,5 @@
 //! Replay throughput and memory of `gvf-tools bench replay`:
-//! - ticks/s of `gvf_safetyd::replay::run_replay` (the daemon's replay: anchor pass, decode,
+//! - ticks/s of `gvf_safetyd::run::run_replay` (the daemon's replay: anchor pass, decode,
 //!   tick, write OUT) on the radar-only and LIDAR logs, as fast as possible, in-process. The
 //!   log is read through once before the clock starts, so that the figure is the replay's and
 //!   not the disk's (the 3.4 GB LIDAR log read cold ran at a fifth of the speed);
@@ -7,15 +7,15 @@
 //!
 //! Live peak RSS is taken from the bus benchmark's daemon (`VmHWM` before it stops).
 
-use gvf_safetyd::stop::StopSignal;
+use gvf_safetyd::run::StopSignal;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use gvf_safetyd::pipeline::Models;
-use gvf_safetyd::replay::{run_replay, ReplayOptions};
+use gvf_safetyd::run::{run_replay, ReplayOptions};
+use gvf_safetyd::stages::Models;
 use serde::Serialize;
 
 use crate::bench_common::{daemon_config, ModelSet};

@@ -103,7 +103,7 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
                 args.models.display()
             );
         }
-        let (env, _lib) = gvf_safetyd::ort_lib::init_onnxruntime(None)?;
+        let (env, _lib) = gvf_safetyd::model::init_onnxruntime(None)?;
         Some(env)
     } else {
         None

@@ -28,7 +28,7 @@ use std::time::Duration;
 use socket2::{Domain, SockAddr, Socket, Type};
 
 use crate::input::{ChannelClass, InputDecoder};
-use crate::stop::StopSignal;
+use crate::run::StopSignal;
 
 /// liblcm's default multicast group and port (`udpm://` with no address).
 pub const DEFAULT_GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 76, 67);
@@ -127,7 +127,7 @@ impl Witness {
 
     /// The socket's inode (to leave its own drops out of the daemon's kernel-drop count).
     pub fn inode(&self) -> u64 {
-        crate::socket_drops::inode_of(self.socket.as_raw_fd())
+        crate::bus::socket_drops::inode_of(self.socket.as_raw_fd())
     }
 
     /// Start counting input-channel messages into `decoder`'s counters until `stop`. Whatever
@@ -162,7 +162,7 @@ impl Witness {
                         count(&buf[..n]);
                     }
                 }
-                let drops = crate::socket_drops::udp_drops_of_inode(self.inode());
+                let drops = crate::bus::socket_drops::udp_drops_of_inode(self.inode());
                 decoder
                     .counters()
                     .witness_dropped

@@ -8,7 +8,7 @@ use std::collections::HashSet;
 use std::path::Path;
 
 /// Total kernel drops on this process's UDP sockets but `except` (the bus witness's own socket,
-/// [`crate::lcm_witness`]); 0 where `/proc` is not readable.
+/// [`crate::bus`]); 0 where `/proc` is not readable.
 pub fn udp_drops_of_this_process(except: Option<u64>) -> u64 {
     let mut inodes = socket_inodes(Path::new("/proc/self/fd"));
     if let Some(inode) = except {

@@ -8,18 +8,18 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::bus::{spawn_receiver, HandOver, LcmSink};
-use crate::clock::{Clock, MonotonicClock};
+use crate::bus::{udpm_endpoint, Witness};
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{InputCounters, InputCounts, InputDecoder};
-use crate::lcm_witness::{udpm_endpoint, Witness};
-use crate::pipeline::{Models, Pipeline, TickCounts};
-use crate::record::{RecordSummary, RecordingSink};
-use crate::schedule::TickStart;
-use crate::sink::OutputSink;
-use crate::stop::StopSignal;
-use crate::telemetry::Telemetry;
-use crate::tick_loop::{InputSource, RealTime, Slot, TickLoop};
+use crate::output::OutputSink;
+use crate::output::Telemetry;
+use crate::output::{RecordSummary, RecordingSink};
+use crate::run::StopSignal;
+use crate::run::TickStart;
+use crate::run::{Clock, MonotonicClock};
+use crate::run::{InputSource, RealTime, Slot, TickLoop};
+use crate::stages::{Models, Pipeline, TickCounts};
 
 /// What a finished run reports.
 #[derive(Debug)]
@@ -113,7 +113,7 @@ impl InputSource for HandOverSource<'_> {
 }
 
 /// Run live on the bus at `url` ([`crate::bus::bus_url`]) until `stop`; with `record`, write
-/// the run's record there ([`crate::record`]).
+/// the run's record there ([`crate::output`]).
 pub fn run_live(
     config: &Config,
     url: &str,

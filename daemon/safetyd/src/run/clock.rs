@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use crate::stop::StopSignal;
+use crate::run::StopSignal;
 
 /// A source of tick time that can also wait for an absolute deadline.
 pub trait Clock: Send + Sync {
@@ -106,7 +106,7 @@ impl Clock for MonotonicClock {
         }
     }
 
-    /// Waits on `stop` until [`FINE_SLEEP_US`] before the deadline (a stop wakes it at once),
+    /// Waits on `stop` until `FINE_SLEEP_US` before the deadline (a stop wakes it at once),
     /// then sleeps the rest on the absolute deadline, so wake-up precision is unchanged.
     fn sleep_until_us_or_stop(&self, deadline_us: i64, stop: &StopSignal) -> bool {
         let coarse_us = deadline_us - FINE_SLEEP_US;

@@ -5,7 +5,7 @@
 //! Drop policy: when a stream's queue is full its oldest message is dropped (and counted), so
 //! the receiver never blocks on the tick and a flood on one stream cannot push another
 //! stream's data out. Per-stream queues also keep the tick's inputs fresh under wake-up
-//! jitter: the latch ([`crate::latch`]) takes only messages received at or before the tick's
+//! jitter: the latch ([`crate::stages`]) takes only messages received at or before the tick's
 //! scheduled time, so the queue must still hold, for every stream, the newest message received
 //! before the deadline when the tick thread wakes up (late). A single shared queue flooded at
 //! 600 messages/s and woken 7 ms late held only messages received after the deadline; the

@@ -25,7 +25,7 @@ use msg_types::log::LogWriter;
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::ChannelClass;
-use crate::sink::OutputSink;
+use crate::output::OutputSink;
 
 /// Encoded bytes waiting for the writer beyond which events are dropped.
 pub const MAX_BYTES_IN_FLIGHT: usize = 256 << 20;
@@ -199,7 +199,7 @@ impl<S: OutputSink> OutputSink for RecordingSink<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::VecSink;
+    use crate::output::VecSink;
     use msg_types::log::{LogEvent, LogReader};
 
     #[test]

@@ -3,8 +3,8 @@
 //! that has ended before its tick could start is skipped and also counted as a miss. The
 //! schedule never slips: late ticks are not bunched up and the next deadline stays on the grid.
 
-use crate::clock::Clock;
-use crate::stop::StopSignal;
+use crate::run::Clock;
+use crate::run::StopSignal;
 
 /// When one tick starts, as decided by [`Schedule::wait`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -41,11 +41,6 @@ impl Schedule {
             next_tick: first_tick,
             misses: 0,
         }
-    }
-
-    /// Period, µs.
-    pub fn period_us(&self) -> i64 {
-        self.period_us
     }
 
     /// Deadline of tick `k`.
@@ -131,7 +126,7 @@ impl Schedule {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clock::MockClock;
+    use crate::run::MockClock;
 
     #[test]
     fn ticks_stay_on_the_grid_without_drift() {
@@ -216,7 +211,7 @@ mod tests {
 
     #[test]
     fn the_real_clock_wakes_on_a_stop_long_before_a_far_deadline() {
-        let clock = crate::clock::MonotonicClock::new();
+        let clock = crate::run::MonotonicClock::new();
         let stop = std::sync::Arc::new(StopSignal::new());
         let s = stop.clone();
         let requester = std::thread::spawn(move || {

@@ -67,9 +67,9 @@ pub struct Survey {
     pub file_bytes: u64,
     /// Intact events.
     pub events: u64,
-    /// Events per channel name (at most [`MAX_CHANNELS`] names).
+    /// Events per channel name (at most `MAX_CHANNELS` names).
     pub channels: BTreeMap<String, u64>,
-    /// Events on channels beyond the first [`MAX_CHANNELS`] names.
+    /// Events on channels beyond the first `MAX_CHANNELS` names.
     pub other_channel_events: u64,
     /// Events on the configured input channels (sensor points, ego state).
     pub input_events: u64,

@@ -4,7 +4,13 @@
 //! of the daemon's own output channels (ignored: it hears itself on udpm), or unknown (counted).
 //! Input messages are decoded by `msg_types` (never panics) and counted: ok, malformed by
 //! [`DecodeErrorKind`], unknown sensor, oversize. Checks that need the latched state (stale,
-//! future) happen in the tick's latch stage ([`crate::latch`]).
+//! future) happen in the tick's latch stage ([`crate::stages`]).
+
+mod handover;
+mod recycle;
+
+pub use handover::HandOver;
+pub use recycle::{CloudPool, CloudRecycler};
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -12,7 +18,6 @@ use std::sync::Arc;
 use msg_types::{DecodeErrorKind, EgoState, LcmMessage, PointCloud};
 
 use crate::config::{Config, MAX_SENSOR_ID_BYTES};
-use crate::recycle::{CloudPool, CloudRecycler};
 
 /// Counters written by the receive side and read by the tick for `monitor_stats_t`.
 #[derive(Debug, Default)]
@@ -32,9 +37,9 @@ pub struct InputCounters {
     /// Dropped by the hand-over queue (oldest first).
     pub dropped: AtomicU64,
     /// Datagrams the kernel dropped on the daemon's UDP sockets (receive buffer full), as last
-    /// read by the receive thread ([`crate::socket_drops`]).
+    /// read by the receive thread (`/proc/self/net/udp`).
     pub kernel_dropped: AtomicU64,
-    /// Messages on input channels seen by the bus witness ([`crate::lcm_witness`]; 0 without).
+    /// Messages on input channels seen by the bus witness ([`crate::bus`]; 0 without).
     pub witnessed: AtomicU64,
     /// Datagrams the kernel dropped on the witness's own socket (stored when it stops).
     pub witness_dropped: AtomicU64,
@@ -131,7 +136,7 @@ pub enum InputMsg {
         cloud: Box<PointCloud>,
         /// Points with a NaN or infinite coordinate (counted here, on the receive side).
         nonfinite_points: u32,
-        /// The encoded message, kept only when the daemon records its run ([`crate::record`]).
+        /// The encoded message, kept only when the daemon records its run ([`crate::output`]).
         raw: Option<Vec<u8>>,
     },
     /// An ego state.
@@ -201,7 +206,7 @@ pub struct InputDecoder {
     sensors: Vec<(String, i8)>,
     max_points: usize,
     counters: Arc<InputCounters>,
-    /// Cloud buffers given back by the tick ([`crate::recycle`]).
+    /// Cloud buffers given back by the tick ([`crate::input`]).
     pool: CloudPool,
 }
 
@@ -237,7 +242,7 @@ impl InputDecoder {
         }
     }
 
-    /// The handle the tick gives spent cloud buffers back with (see [`crate::recycle`]).
+    /// The handle the tick gives spent cloud buffers back with (see [`crate::input`]).
     pub fn cloud_recycler(&self) -> CloudRecycler {
         self.pool.recycler()
     }

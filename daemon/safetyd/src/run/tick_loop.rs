@@ -6,16 +6,16 @@ use std::time::Instant;
 
 use msg_types::{LcmMessage, MonitorStats};
 
-use crate::clock::Clock;
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::InputCounters;
-use crate::monitor::fill_monitor_stats;
-use crate::pipeline::{Pipeline, TickContext, TickOutputs};
-use crate::schedule::{Schedule, TickStart};
-use crate::sink::OutputSink;
-use crate::stop::StopSignal;
-use crate::telemetry::Telemetry;
+use crate::output::fill_monitor_stats;
+use crate::output::OutputSink;
+use crate::output::Telemetry;
+use crate::run::Clock;
+use crate::run::StopSignal;
+use crate::run::{Schedule, TickStart};
+use crate::stages::{Pipeline, TickContext, TickOutputs};
 
 /// What the loop does with a slot the schedule gave it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

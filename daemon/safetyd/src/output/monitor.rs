@@ -4,8 +4,8 @@
 use msg_types::MonitorStats;
 
 use crate::input::InputCounts;
-use crate::pipeline::TickCounts;
-use crate::telemetry::Summary;
+use crate::output::Summary;
+use crate::stages::TickCounts;
 
 fn c(v: u64) -> i64 {
     v.min(i64::MAX as u64) as i64

@@ -10,12 +10,17 @@
 //!
 //! liblcm's own receive thread reassembles messages and queues them for this thread. A message
 //! that finds its subscriptions' queues full is dropped by liblcm: the newest, not the oldest,
-//! and liblcm counts nothing (the bus witness, [`crate::lcm_witness`], counts it as
+//! and liblcm counts nothing (the bus witness, [`crate::bus`], counts it as
 //! undelivered). liblcm's default of 30 messages filled whenever this thread was not scheduled
 //! for ~50 ms of a 10× flood, so the input channels have a subscription and a queue of their
 //! own, `bus.lcm_queue_messages` (256: 4 s of a 20 Hz two-sensor vehicle, 0.4 s of a 10× flood),
 //! and all other channels, counted as unknown unless they are the daemon's own outputs, have
 //! another ([`receiver`]).
+
+mod socket_drops;
+mod witness;
+
+pub use witness::{udpm_endpoint, Witness};
 
 use std::ffi::OsStr;
 use std::sync::atomic::Ordering;
@@ -25,11 +30,11 @@ use std::time::Duration;
 
 use gvf_lcm::{HandleOutcome, Lcm, LcmError, Received};
 
-use crate::clock::Clock;
-pub use crate::handover::HandOver;
+pub use crate::input::HandOver;
 use crate::input::{ChannelClass, InputDecoder};
-use crate::sink::OutputSink;
-use crate::stop::StopSignal;
+use crate::output::OutputSink;
+use crate::run::Clock;
+use crate::run::StopSignal;
 
 /// How long one `lcm_handle_timeout` waits for a message: bounds how long the receive thread
 /// takes to notice a stop request when the bus is quiet.
@@ -156,7 +161,7 @@ pub fn receiver(
 /// `lcm_queue_messages`) and runs until `stop`, reading the kernel's drop count of the
 /// process's UDP sockets but `witness_inode` once a second. It reports set-up success or
 /// failure before returning. With `keep_raw` every decoded input keeps its encoded bytes (the
-/// daemon records its run, [`crate::record`]).
+/// daemon records its run, [`crate::output`]).
 #[allow(clippy::too_many_arguments)]
 pub fn spawn_receiver(
     url: String,
@@ -190,7 +195,7 @@ pub fn spawn_receiver(
             let _ = ready_tx.send(Ok(()));
             let read_drops = || {
                 decoder.counters().kernel_dropped.store(
-                    crate::socket_drops::udp_drops_of_this_process(witness_inode),
+                    crate::bus::socket_drops::udp_drops_of_this_process(witness_inode),
                     Ordering::Relaxed,
                 );
             };
@@ -259,9 +264,9 @@ impl OutputSink for LcmSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clock::MockClock;
     use crate::config::Config;
     use crate::input::{InputCounters, InputMsg};
+    use crate::run::MockClock;
     use msg_types::{EgoState, LcmMessage};
 
     #[test]
@@ -321,7 +326,7 @@ mod tests {
     #[test]
     fn a_bad_url_is_a_set_up_error_naming_it() {
         let e = LcmSink::new("nosuch://").err().unwrap();
-        let chain = format!("{:#}", anyhow::Error::from(e));
+        let chain = crate::DaemonError::from(e).report();
         assert!(chain.contains("nosuch://"), "{chain}");
     }
 }

@@ -15,6 +15,10 @@
 //! would create an input value, a name map and an output map on every call (heap allocations
 //! on the tick thread); this path leaves only ONNX Runtime's own per-run allocations.
 
+mod ort_lib;
+
+pub use ort_lib::{find_onnxruntime_library, init_onnxruntime, OrtLibError, OrtLibrary, OrtSource};
+
 use std::path::{Path, PathBuf};
 
 use gvf_core::cumulant::NUM_HORIZONS;

@@ -15,15 +15,15 @@ use gvf_train::card::{export_layers, CardInputs};
 use gvf_train::net::LayerWeights;
 use msg_types::{AccCommand, EgoState, LcmMessage, PointCloud, RearAlert, SafetyState};
 
-use crate::clock::MockClock;
 use crate::config::Config;
 use crate::input::{InputCounters, InputDecoder};
+use crate::model::init_onnxruntime;
 use crate::model::InferenceEngine;
-use crate::ort_lib::init_onnxruntime;
-use crate::pipeline::{Models, Pipeline, TickContext, TickOutputs};
-use crate::schedule::Schedule;
-use crate::sink::VecSink;
-use crate::telemetry::Telemetry;
+use crate::output::Telemetry;
+use crate::output::VecSink;
+use crate::run::MockClock;
+use crate::run::Schedule;
+use crate::stages::{Models, Pipeline, TickContext, TickOutputs};
 
 const START_US: i64 = 1_700_000_000_000_000;
 const PERIOD_US: i64 = 50_000;

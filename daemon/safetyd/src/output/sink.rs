@@ -1,6 +1,6 @@
 //! Where the tick's encoded outputs go: the bus boundary. Live mode publishes on LCM, replay
 //! writes whole events to an LCM log, tests and the demo collect them in memory; a live run's
-//! record ([`crate::record`]) also takes the inputs each tick used.
+//! record ([`crate::output`]) also takes the inputs each tick used.
 
 use std::io::Write;
 
@@ -14,7 +14,7 @@ pub trait OutputSink {
     fn publish(&mut self, utime_us: i64, channel: &str, data: &[u8]) -> std::io::Result<()>;
 
     /// An input message the tick took, with the receive stamp it used; only messages that kept
-    /// their bytes (the daemon records its run, [`crate::record`]) come here. Other sinks let
+    /// their bytes (the daemon records its run, [`crate::output`]) come here. Other sinks let
     /// the bytes go.
     fn record_input(&mut self, _recv_us: i64, _class: ChannelClass, _data: Vec<u8>) {}
 }

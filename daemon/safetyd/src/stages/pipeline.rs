@@ -19,14 +19,14 @@ use gvf_core::{
 use msg_types::{AccCommand, LcmMessage, RearAlert as RearAlertMsg, SafetyState};
 use nalgebra::Isometry3;
 
-use crate::clock::Clock;
 use crate::config::Config;
+use crate::input::CloudRecycler;
 use crate::input::InputMsg;
-use crate::latch::{Latch, LatchCounts, LatchOutput};
 use crate::model::{GvfModel, ModelError};
-use crate::recycle::CloudRecycler;
-use crate::sink::OutputSink;
-use crate::telemetry::{Stage, Telemetry};
+use crate::output::OutputSink;
+use crate::output::{Stage, Telemetry};
+use crate::run::Clock;
+use crate::stages::{Latch, LatchCounts, LatchOutput};
 
 /// What every stage gets: the tick number and the tick time (read once, at the top).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -264,11 +264,6 @@ impl Pipeline {
     /// The last tick's perception.
     pub fn perception(&self) -> &Perception {
         &self.perception_out
-    }
-
-    /// The last tick's predictions.
-    pub fn predictions(&self) -> &Predictions {
-        &self.predictions
     }
 
     fn stage_perception(&mut self, now_us: i64) {

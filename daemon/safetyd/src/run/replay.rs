@@ -10,7 +10,7 @@
 //! the first one fixes the tick grid and tick number, and between the first and the last of
 //! them only the ticks that have one run: a slot the live run skipped (a deadline miss) is
 //! skipped again, so the replay reproduces that run's ticks (record == resim, exact for the
-//! daemon's own record, [`crate::record`]); otherwise the first input event's time is tick 0.
+//! daemon's own record, [`crate::output`]); otherwise the first input event's time is tick 0.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -20,19 +20,19 @@ use std::time::{Duration, Instant};
 
 use msg_types::log::{LogEvent, LogReader, LogWriter};
 
-use crate::clock::MockClock;
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{InputCounters, InputDecoder};
-use crate::live::RunReport;
-use crate::output_file::{refuse_same_file, PartialOutput};
-use crate::pipeline::{Models, Pipeline, TickOutputs};
-use crate::schedule::{Schedule, TickStart};
-use crate::sink::LogSink;
-use crate::stop::StopSignal;
-use crate::survey::{survey, Anchor};
-use crate::telemetry::Telemetry;
-use crate::tick_loop::{InputSource, Slot, TickLoop};
+use crate::output::LogSink;
+use crate::output::Telemetry;
+use crate::output::{refuse_same_file, PartialOutput};
+use crate::run::MockClock;
+use crate::run::RunReport;
+use crate::run::StopSignal;
+use crate::run::{survey, Anchor};
+use crate::run::{InputSource, Slot, TickLoop};
+use crate::run::{Schedule, TickStart};
+use crate::stages::{Models, Pipeline, TickOutputs};
 
 /// Replay options.
 #[derive(Debug, Clone)]

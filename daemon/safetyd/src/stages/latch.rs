@@ -2,7 +2,7 @@
 //! ego state. Each input stream (sensor, ego) is taken in receive order up to the tick time
 //! only (later messages wait for the next tick), so a tick's inputs are defined by receive
 //! stamps and the tick time alone; this is what makes a replay of a recorded run reproduce it.
-//! Streams wait in separate bounded queues, like the hand-over's ([`crate::handover`]). A message whose `utime` is not
+//! Streams wait in separate bounded queues, like the hand-over's ([`crate::input`]). A message whose `utime` is not
 //! newer than the latched one (duplicated, reordered, backwards) is stale; one whose `utime` is
 //! further ahead of the tick time than the tolerance is future; both are counted and dropped.
 //! A latched message stamped ahead of the tick time (inside the tolerance) does not make later
@@ -10,14 +10,14 @@
 //!
 //! A cloud the latch lets go of (replaced by a newer one, stale, future, or dropped from a full
 //! queue) goes back to the decoder's buffer pool when a [`CloudRecycler`] is set
-//! ([`crate::recycle`]), so the tick thread frees no cloud memory.
+//! ([`crate::input`]), so the tick thread frees no cloud memory.
 
 use std::collections::VecDeque;
 
 use msg_types::{EgoState, PointCloud};
 
+use crate::input::CloudRecycler;
 use crate::input::{ChannelClass, InputMsg};
-use crate::recycle::CloudRecycler;
 
 /// A latched cloud.
 #[derive(Debug, Clone, Default)]
@@ -65,7 +65,7 @@ pub struct LatchOutput {
     /// Receive stamps of the messages latched this tick (for the latency histogram).
     pub latched_recv_us: Vec<i64>,
     /// The encoded messages taken this tick (latched, stale or future) that carried their
-    /// bytes, with their receive stamps: what the daemon's record holds ([`crate::record`]).
+    /// bytes, with their receive stamps: what the daemon's record holds ([`crate::output`]).
     pub taken_raw: Vec<TakenRaw>,
 }
 
@@ -329,7 +329,7 @@ mod tests {
 
     #[test]
     fn clouds_let_go_of_go_back_to_the_pool() {
-        let pool = crate::recycle::CloudPool::default();
+        let pool = crate::input::CloudPool::default();
         let mut l = Latch::new(1, 500_000, 3);
         l.set_recycler(pool.recycler());
         let mut out = LatchOutput::default();

@@ -1,0 +1,16 @@
+//! Where the tick's results go: the output sinks (bus, log, memory), the run's record, the
+//! output files, `monitor_stats_t` and the timing telemetry.
+
+mod file;
+mod monitor;
+mod record;
+mod sink;
+mod telemetry;
+
+pub use file::{refuse_same_file, PartialOutput};
+pub use monitor::fill_monitor_stats;
+pub use record::{RecordSummary, RecordingSink};
+pub use sink::{Collected, LogSink, OutputSink, VecSink};
+pub use telemetry::{
+    percentile_distribution, summarize, NamedHistogram, Stage, Summary, Telemetry, STAGE_NAMES,
+};

@@ -1,0 +1,18 @@
+//! Running the pipeline: the one tick driver ([`TickLoop`]) on its schedule and clock, fed
+//! live from the bus ([`run_live`]) or from a log ([`run_replay`], after the log's survey).
+
+mod clock;
+mod live;
+mod replay;
+mod schedule;
+mod stop;
+mod survey;
+mod tick_loop;
+
+pub use clock::{Clock, MockClock, MonotonicClock};
+pub use live::{check_bus_policy, run_live, HandOverSource, RunReport, RECEIVER_JOIN_TIMEOUT};
+pub use replay::{run_replay, ReplayOptions};
+pub use schedule::{Schedule, TickStart};
+pub use stop::StopSignal;
+pub use survey::{survey, Anchor, Damage, Survey};
+pub use tick_loop::{InputSource, LoopTotals, RealTime, Slot, TickLoop};
