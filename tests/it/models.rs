@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use gvf_core::cumulant::{Cumulant, GAMMAS};
-use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_tests::{venv_python, workspace_bin, workspace_root};
 use gvf_train::card::{read_card, verify_card};
 use gvf_train::net::{GvfNet, MlpSpec};

@@ -8,11 +8,11 @@
 //! [`perception::PerceptionPipeline`] ties these together into a
 //! [`perception::Perception`]; [`features::FeatureBuilder`] turns that into the
 //! normalised GVF inputs of the versioned [`features::FeatureSchema`]s.
-//! [`rss`] gives RSS distances, [`policy`] the target/behaviour policies,
-//! [`cumulant`] the discounts and cumulant constants, [`model_card`] the
+//! [`rss`] gives RSS distances, [`policy_params`] the target/behaviour policies'
+//! parameters, [`cumulant`] the discounts and cumulant constants, [`model_card`] the
 //! model-card types and [`mlp`] the GVF network's forward pass on its ONNX weights.
+//! The experiments' controllers and the policies' sampling are `gvf_baselines`'.
 
-pub mod baselines;
 pub mod cloud;
 pub mod control;
 pub mod cumulant;
@@ -22,7 +22,7 @@ pub mod mlp;
 pub mod model_card;
 pub mod pass;
 pub mod perception;
-pub mod policy;
+pub mod policy_params;
 pub mod rss;
 pub mod tracker;
 pub mod zones;

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use crate::cumulant::{Cumulant, GAMMAS};
 use crate::features::FeatureSchema;
-use crate::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use crate::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 
 /// Format tag of the current card layout.
 pub const MODEL_CARD_FORMAT: &str = "gvf-safety-model-card/1";

@@ -6,11 +6,12 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use gvf_baselines::policy::{BehaviourPolicy, TargetPolicy};
 use gvf_core::cloud::{CloudView, SensorKind};
 use gvf_core::features::{EgoInput, FeatureBuilder, Features};
 use gvf_core::geometry::Extrinsics;
 use gvf_core::perception::{Perception, PerceptionParams, PerceptionPipeline};
-use gvf_core::policy::{BehaviourPolicy, BehaviourPolicyParams, TargetPolicy, TargetPolicyParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_core::rss::{rss_distances, RssParams};
 use rand::rngs::StdRng;
 use rand::SeedableRng;

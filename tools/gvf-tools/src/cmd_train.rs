@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use gvf_core::cumulant::Cumulant;
-use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_core::PerceptionParams;
 use gvf_safetyd::config::Config;
 use gvf_train::log_source::Rig;

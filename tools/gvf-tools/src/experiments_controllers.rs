@@ -2,7 +2,7 @@
 //! MPC baseline's next-state model fitted on simulator transitions.
 
 use anyhow::Result;
-use gvf_core::baselines::{
+use gvf_baselines::{
     AccCa, AccCaParams, Controller, DaemonRule, FuzzyController, FuzzyParams, LinearNextStateModel,
     MpcController, MpcParams, RuleSpeedController, RuleSpeedParams, Transition,
 };

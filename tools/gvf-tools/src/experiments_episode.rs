@@ -6,8 +6,8 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use gvf_core::baselines::predictor::{NoPredictor, Predictor, HORIZONS};
-use gvf_core::baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
+use gvf_baselines::predictor::{NoPredictor, Predictor, HORIZONS};
+use gvf_baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
 use gvf_core::cloud::{CloudView, SensorKind};
 use gvf_core::control::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};

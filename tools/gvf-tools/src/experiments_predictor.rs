@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
-use gvf_core::baselines::predictor::{Head, PredictError, Predictor, HORIZONS};
+use gvf_baselines::predictor::{Head, PredictError, Predictor, HORIZONS};
 use gvf_core::cumulant::speed_from_prediction_mps;
 use gvf_core::model_card::{ModelCard, OUTPUT_NAME};
 use gvf_core::{Cumulant, FeatureSchema, Features, FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};

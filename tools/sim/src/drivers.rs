@@ -1,16 +1,17 @@
 //! Built-in ego drivers for open-loop logs: `idm` (baseline), `target-policy` (the GVFs' target
 //! policy π: keep the current action plus N(0, σ²) noise), `behaviour` (training behaviour policy
 //! μ: a Wiener random walk of the target speed with occasional uniform resets), `acc-ca` (the
-//! ACC/CA baseline of `gvf_core::baselines`). Policies and the controller are `gvf_core`'s.
+//! ACC/CA baseline). Policies and the controller are `gvf_baselines`'.
 
 use crate::ego::EgoCommand;
 use crate::error::SimError;
 use crate::idm::{idm_accel_mps2, IdmParams};
 use crate::world::STEP_S;
 use crate::world::{derive_seed, World};
-use gvf_core::baselines::controller::{FrontTrack, Observation};
-use gvf_core::baselines::{AccCa, AccCaParams};
-use gvf_core::policy::{BehaviourPolicy, BehaviourPolicyParams, TargetPolicy, TargetPolicyParams};
+use gvf_baselines::controller::{FrontTrack, Observation};
+use gvf_baselines::policy::{BehaviourPolicy, TargetPolicy};
+use gvf_baselines::{AccCa, AccCaParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
@@ -70,7 +71,7 @@ impl EgoDriver for IdmDriver {
     }
 }
 
-/// π (`gvf_core::policy::TargetPolicy`): the next target speed is the current one plus
+/// π (`gvf_baselines::policy::TargetPolicy`): the next target speed is the current one plus
 /// N(0, σ²), clamped to the action range.
 #[derive(Debug, Clone)]
 pub struct TargetPolicyDriver {
@@ -96,7 +97,7 @@ impl EgoDriver for TargetPolicyDriver {
     }
 }
 
-/// μ (`gvf_core::policy::BehaviourPolicy`): Wiener random walk of the target speed with
+/// μ (`gvf_baselines::policy::BehaviourPolicy`): Wiener random walk of the target speed with
 /// occasional uniform resets.
 #[derive(Debug, Clone)]
 pub struct BehaviourDriver {
@@ -119,7 +120,7 @@ impl EgoDriver for BehaviourDriver {
     }
 }
 
-/// The ACC/CA baseline (`gvf_core::baselines::AccCa`) on the true lead gap and range rate; its
+/// The ACC/CA baseline (`gvf_baselines::AccCa`) on the true lead gap and range rate; its
 /// acceleration command becomes a target speed for the speed-control layer (v + a·lag).
 #[derive(Debug, Clone)]
 pub struct AccCaDriver {

@@ -15,8 +15,8 @@ impl EgoCommand {
     /// A baseline controller's command on this speed-control layer: an acceleration becomes a
     /// target speed `speed + a * lag_s` (the first-order lag reaches it at that rate), a pedal
     /// value in [-1, 1] throttle (positive) or brake (negative).
-    pub fn from_controller(cmd: gvf_core::baselines::Command, speed_mps: f64, lag_s: f64) -> Self {
-        use gvf_core::baselines::Command;
+    pub fn from_controller(cmd: gvf_baselines::Command, speed_mps: f64, lag_s: f64) -> Self {
+        use gvf_baselines::Command;
         match cmd {
             Command::TargetSpeedMps(v) => EgoCommand::TargetSpeed(v.max(0.0)),
             Command::AccelMps2(a) => EgoCommand::TargetSpeed((speed_mps + a * lag_s).max(0.0)),
@@ -203,7 +203,7 @@ mod tests {
 
     #[test]
     fn controller_commands_map_onto_the_speed_layer() {
-        use gvf_core::baselines::Command;
+        use gvf_baselines::Command;
         let c = |cmd| EgoCommand::from_controller(cmd, 10.0, 0.5);
         assert_eq!(
             c(Command::TargetSpeedMps(-1.0)),

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use gvf_core::cumulant::{Cumulant, GAMMAS, SPEED_CUMULANT_SCALE_MPS};
 use gvf_core::model_card::{ModelCard, TrainingInfo, INPUT_NAME, MODEL_CARD_FORMAT, OUTPUT_NAME};
-use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use sha2::{Digest, Sha256};
 
 use crate::error::{Result, TrainError};

@@ -172,14 +172,14 @@ impl<P: ActionPolicies> EvalDriver for PiDriver<'_, P> {
 /// ("the ACC/CA baseline controller is used to drive the vehicle"): predictions are shown
 /// along a realistic drive instead of pi's random walk.
 pub struct AccCaDriver {
-    ctrl: gvf_core::baselines::AccCa,
-    out: gvf_core::baselines::ControlOutput,
+    ctrl: gvf_baselines::AccCa,
+    out: gvf_baselines::ControlOutput,
 }
 
 impl AccCaDriver {
     /// ACC/CA with its documented default parameters.
     pub fn new() -> Result<Self> {
-        let ctrl = gvf_core::baselines::AccCa::new(Default::default())
+        let ctrl = gvf_baselines::AccCa::new(Default::default())
             .map_err(|e| TrainError::Config(format!("ACC/CA gains: {e:?}")))?;
         Ok(Self {
             ctrl,
@@ -190,12 +190,12 @@ impl AccCaDriver {
 
 impl EvalDriver for AccCaDriver {
     fn reset(&mut self, _initial: f32) {
-        use gvf_core::baselines::Controller;
+        use gvf_baselines::Controller;
         self.ctrl.reset();
     }
     fn next(&mut self, prev: f32, v: &DriverView) -> Result<f32> {
-        use gvf_core::baselines::predictor::NoPredictor;
-        use gvf_core::baselines::{Controller, FrontTrack, Observation};
+        use gvf_baselines::predictor::NoPredictor;
+        use gvf_baselines::{Controller, FrontTrack, Observation};
         let p = v.perception;
         let obs = Observation {
             ego_speed_mps: v.ego_speed_mps,

@@ -1,7 +1,8 @@
 //! [`ActionPolicies`] from `gvf_core`'s behaviour policy mu (Wiener walk with uniform resets)
 //! and target policy pi (`N(a, sigma^2)`), driven by one seeded `StdRng`.
 
-use gvf_core::policy::{BehaviourPolicy, BehaviourPolicyParams, TargetPolicy, TargetPolicyParams};
+use gvf_baselines::policy::{BehaviourPolicy, TargetPolicy};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use gvf_core::cumulant::{Cumulant, GAMMAS};
 use gvf_core::model_card::{ModelCard, TrainingInfo};
-use gvf_core::policy::{BehaviourPolicyParams, TargetPolicyParams};
+use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_core::PerceptionParams;
 
 use crate::card::{build_card, card_path_for, write_card, CardInputs};

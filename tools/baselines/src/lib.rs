@@ -1,5 +1,6 @@
-//! Interchangeable longitudinal controllers for the experiments: the GVF
-//! controllers of Graves et al. (2019) and the ACC/CA and MPC baselines.
+//! gvf-safety baselines: the interchangeable longitudinal controllers of the experiments (the
+//! GVF controllers of Graves et al. (2019), the ACC/CA and MPC baselines) and the sampling of
+//! the target and behaviour policies ([`policy`]) for the simulator and the trainer.
 //!
 //! Every controller implements [`Controller`]: it sees one [`Observation`]
 //! per 20 Hz tick, may ask a [`Predictor`] for GVF predictions of candidate
@@ -15,6 +16,7 @@ pub mod dare;
 pub mod fuzzy;
 pub mod mpc;
 pub mod next_state_model;
+pub mod policy;
 pub mod predictor;
 pub mod rule_speed;
 
@@ -32,5 +34,6 @@ pub use dare::{solve_dare, DareSolution};
 pub use fuzzy::{FuzzyController, FuzzyParams};
 pub use mpc::{MpcController, MpcParams};
 pub use next_state_model::{LinearNextStateModel, ModelState, Transition};
+pub use policy::{BehaviourPolicy, TargetPolicy};
 pub use predictor::{Head, Predictor};
 pub use rule_speed::{RuleSpeedController, RuleSpeedParams};

@@ -1,9 +1,9 @@
 //! The daemon's rule-based target-speed controller (paper Algorithm 3,
-//! `crate::control::RuleController`) behind the experiments' [`Controller`]
+//! `gvf_core::control::RuleController`) behind the experiments' [`Controller`]
 //! trait: one front-safety query at the previous action, then the daemon's
 //! own rule. No logic is duplicated here.
 
-use crate::control::{ControlMode, ControllerInput, ControllerOutput, RuleController};
+use gvf_core::control::{ControlMode, ControllerInput, ControllerOutput, RuleController};
 
 use super::controller::{
     check_finite, Command, ControlError, ControlOutput, Controller, Observation, StepCost,
@@ -82,7 +82,7 @@ impl Controller for DaemonRule {
 mod tests {
     use super::super::test_support::{obs, TablePredictor};
     use super::*;
-    use crate::control::RuleControllerParams;
+    use gvf_core::control::RuleControllerParams;
 
     #[test]
     fn forwards_the_prediction_at_the_previous_action_to_the_daemon_rule() {

@@ -36,7 +36,7 @@ pub struct FrontTrack {
 
 impl FrontTrack {
     /// The front track of a tick's perception (`None` when no object is tracked ahead).
-    pub fn of(p: &crate::Perception) -> Option<Self> {
+    pub fn of(p: &gvf_core::Perception) -> Option<Self> {
         p.front_range_m.map(|r| FrontTrack {
             gap_m: f64::from(r),
             range_rate_mps: f64::from(p.front_range_rate_mps),
