@@ -1,7 +1,7 @@
 //! gvf-safetyd end to end: the binary's start-up refusals (exit code 2 before any tick),
-//! replay determinism, the in-process demo, and the closed loop with the simulator in lockstep
-//! over real `udpm://` inside a private network namespace, checked by an independent Python
-//! LCM peer and recorded by `lcm-logger` (record == resim).
+//! replay determinism, the in-process demo of its pipeline (`gvf-tools demo`), and the closed
+//! loop with the simulator in lockstep over real `udpm://` inside a private network namespace,
+//! checked by an independent Python LCM peer and recorded by `lcm-logger` (record == resim).
 //!
 //! Models: the shipped `models/*.card.json` when all three exist; otherwise hand-built models
 //! written in the test with the trainer's ONNX exporter (one Gemm + Sigmoid whose logit is
@@ -490,7 +490,7 @@ fn demo_runs_both_scenarios_closed_loop() {
     let (cards, which) = model_cards(&dir.join("models"));
     let config = dir.join("gvf.toml");
     write_config(&config, &cards, "");
-    let mut c = Command::new(daemon());
+    let mut c = Command::new(workspace_bin("gvf-tools"));
     c.args(["demo", "--config"]).arg(&config);
     let out = run_with_timeout(c, Duration::from_secs(300));
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -507,6 +507,17 @@ fn demo_runs_both_scenarios_closed_loop() {
         assert!(line.contains("collision none"), "{line}");
     }
     assert!(stdout.contains("p99.9") && stdout.contains("inference"));
+}
+
+#[test]
+fn demo_set_up_failures_exit_2_like_the_daemon() {
+    let dir = TempDir::new("daemon-demo-refusal");
+    let mut c = Command::new(workspace_bin("gvf-tools"));
+    c.args(["demo", "--config"]).arg(dir.join("missing.toml"));
+    let out = run_with_timeout(c, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("missing.toml"), "{stderr}");
 }
 
 /// SIM_TRUTH of a log: (final gap to the lead, final ego speed, any collision).

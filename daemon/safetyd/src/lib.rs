@@ -6,14 +6,13 @@
 //! → GVF inference ([`model`]: `gvf_core::mlp` by default, checked against ONNX Runtime via
 //! `ort` at load; ONNX Runtime itself with `engine = onnxruntime`) → supervisor and controller
 //! → rear alert → publish. Only the tick time feeds the outputs; timing goes to [`telemetry`] and
-//! `monitor_stats_t`. Modes: [`live`] (LCM), [`replay`] (log in, log out, byte-identical),
-//! [`demo`] (closed loop against `gvf_sim` in-process).
+//! `monitor_stats_t`. Modes: [`live`] (LCM), [`replay`] (log in, log out, byte-identical);
+//! `gvf-tools demo` drives the same pipeline closed loop against the simulator in-process.
 
 pub mod bus;
 pub mod clock;
 pub mod config;
 pub mod config_error;
-pub mod demo;
 pub mod error;
 pub mod handover;
 pub mod input;

@@ -1,6 +1,6 @@
-//! `gvf-safetyd`: run (live on LCM), print-config, replay (log → log), demo (closed loop
-//! against the simulator in-process). Exit code 2 for anything that fails before the first
-//! tick (config, ONNX Runtime, models, bus set-up), 1 for a failure while running.
+//! `gvf-safetyd`: run (live on LCM), print-config, replay (log → log). Exit code 2 for anything
+//! that fails before the first tick (config, ONNX Runtime, models, bus set-up), 1 for a failure
+//! while running.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,15 +53,6 @@ enum Command {
         #[arg(long, value_name = "X")]
         speed: Option<f64>,
     },
-    /// Closed loop against the simulator in-process: emergency-stop and follow-and-stop.
-    Demo {
-        /// TOML configuration file.
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-        /// Scenario seed.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-    },
 }
 
 fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
@@ -73,8 +64,8 @@ fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
     Ok(stop)
 }
 
-/// Writes `text` and a newline to stdout. A closed stdout (`gvf-safetyd demo | head`) is not an
-/// error of the run: the write fails quietly instead of panicking like `println!`.
+/// Writes `text` and a newline to stdout. A closed stdout (`gvf-safetyd print-config | head`) is
+/// not an error of the run: the write fails quietly instead of panicking like `println!`.
 fn say(text: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stdout().lock(), "{text}");
@@ -168,27 +159,6 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             let report = run_replay(cfg, p.models, &opts, stop)?;
             tracing::info!(out = %opts.output.display(), ticks = report.ticks.ticks, "replay written");
             finish(cfg, &report.telemetry, Some(&report));
-            Ok(())
-        }
-        Command::Demo { config, seed } => {
-            let p = prepare(config.as_deref())?;
-            let cfg = &p.config.config;
-            let mut telemetry = Telemetry::new();
-            let summaries = gvf_safetyd::demo::run_demo(cfg, p.models, seed, &mut telemetry)?;
-            say(&format!(
-                "gvf-safetyd demo: closed loop against gvf_sim in-process, shipped models, {} Hz",
-                cfg.tick.rate_hz
-            ));
-            for s in &summaries {
-                say(&s.to_string());
-            }
-            say("");
-            finish(cfg, &telemetry, None);
-            if summaries.iter().any(|s| s.collision.is_some()) {
-                return Err(DaemonError::Runtime(
-                    "a demo scenario ended in a collision".into(),
-                ));
-            }
             Ok(())
         }
     }

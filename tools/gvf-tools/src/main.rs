@@ -11,6 +11,7 @@ mod cmd_eval;
 mod cmd_experiments;
 mod cmd_sim;
 mod cmd_train;
+mod demo;
 mod eval_plot;
 mod eval_report;
 mod experiments_cases;
@@ -30,6 +31,9 @@ use clap::Parser;
 #[derive(Parser)]
 #[command(name = "gvf-tools", version)]
 enum Command {
+    /// The daemon's pipeline closed loop against the simulator in-process, on the shipped models:
+    /// emergency-stop and follow-and-stop.
+    Demo(demo::DemoArgs),
     /// Run the traffic simulator: open loop into an LCM log, or closed loop on the bus.
     Sim(cmd_sim::SimArgs),
     /// The paper's experiments and the grid.
@@ -50,6 +54,13 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match Command::parse() {
+        Command::Demo(a) => {
+            if let Err(e) = demo::run(&a) {
+                eprintln!("gvf-tools: error: {e:#}");
+                std::process::exit(demo::exit_code(&e));
+            }
+            Ok(())
+        }
         Command::Sim(a) => cmd_sim::run(&a),
         Command::Experiments(a) => cmd_experiments::run(&a),
         Command::Bench(a) => cmd_bench::run(&a),

@@ -1,75 +1,22 @@
-//! Demo mode: the daemon's pipeline closed-loop against `gvf_sim` in-process (no network): each
-//! 20 Hz step the simulator's clouds and ego state are encoded, decoded by the daemon's input
-//! path, ticked through the pipeline at the simulation time, and the ACC command drives the
-//! simulated ego. Summaries: minimum gap, final gap, maximum deceleration, alerts, collisions.
+//! One demo episode: the daemon's pipeline closed loop against `gvf_sim` in-process (no
+//! network). Each 20 Hz step the simulator's clouds and ego state are encoded, decoded by the
+//! daemon's input path, ticked through the pipeline at the simulation time, and the ACC command
+//! drives the simulated ego; the episode's [`EpisodeSummary`] is collected on the way.
 
 use std::time::Instant;
 
+use gvf_safetyd::config::Config;
+use gvf_safetyd::error::DaemonError;
+use gvf_safetyd::input::{InputCounters, InputDecoder};
+use gvf_safetyd::pipeline::{Models, Pipeline, TickContext};
+use gvf_safetyd::sink::VecSink;
+use gvf_safetyd::telemetry::Telemetry;
 use gvf_sim::msgs::{ego_state_msg, fill_point_cloud, utime};
 use gvf_sim::sensors::SensorFrame;
 use gvf_sim::{EgoCommand, ScenarioSpec, World};
 use msg_types::{AccCommand, LcmMessage, PointCloud, RearAlert as RearAlertMsg};
 
-use crate::config::Config;
-use crate::error::DaemonError;
-use crate::input::{InputCounters, InputDecoder};
-use crate::pipeline::{Models, Pipeline, TickContext};
-use crate::sink::VecSink;
-use crate::telemetry::Telemetry;
-
-/// The demo's scenarios.
-pub const DEMO_SCENARIOS: [&str; 2] = ["emergency-stop", "follow-and-stop"];
-
-/// What one closed-loop episode did.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EpisodeSummary {
-    /// Scenario name.
-    pub scenario: String,
-    /// Seed.
-    pub seed: u64,
-    /// Steps run.
-    pub steps: u64,
-    /// Smallest lead gap (front bumper to lead rear bumper), m; `None` without a lead.
-    pub min_gap_m: Option<f64>,
-    /// Lead gap at the end, m.
-    pub final_gap_m: Option<f64>,
-    /// Ego speed at the end, m/s.
-    pub final_speed_mps: f64,
-    /// Largest deceleration of the ego, m/s² (positive).
-    pub max_decel_mps2: f64,
-    /// Ticks with the rear alert at caution.
-    pub caution_ticks: u64,
-    /// Ticks with the rear alert at danger.
-    pub danger_ticks: u64,
-    /// Ticks in fail-safe.
-    pub fail_safe_ticks: u64,
-    /// Ticks in safety-decelerate.
-    pub decelerate_ticks: u64,
-    /// Collision, if any ("front" or "rear").
-    pub collision: Option<String>,
-}
-
-impl std::fmt::Display for EpisodeSummary {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let gap = |g: Option<f64>| g.map_or("-".to_string(), |g| format!("{g:.2} m"));
-        write!(
-            f,
-            "{:<16} seed {:<3} steps {:>4}  min gap {:>9}  final gap {:>9}  final speed {:>5.2} m/s  max decel {:>5.2} m/s²  decel ticks {:>3}  rear alerts: caution {:>3} danger {:>3} ticks  fail-safe ticks {:>3}  collision {}",
-            self.scenario,
-            self.seed,
-            self.steps,
-            gap(self.min_gap_m),
-            gap(self.final_gap_m),
-            self.final_speed_mps,
-            self.max_decel_mps2,
-            self.decelerate_ticks,
-            self.caution_ticks,
-            self.danger_ticks,
-            self.fail_safe_ticks,
-            self.collision.as_deref().unwrap_or("none")
-        )
-    }
-}
+use super::summary::EpisodeSummary;
 
 /// Run one scenario closed loop. Returns the summary and the models (to reuse).
 pub fn run_episode(
@@ -157,26 +104,4 @@ pub fn run_episode(
         debug_assert_eq!(utime(world.time_us()) - now_us, period_us);
     }
     Ok((s, pipeline.into_models()))
-}
-
-/// Run the demo scenarios; returns their summaries.
-pub fn run_demo(
-    config: &Config,
-    mut models: Models,
-    seed: u64,
-    telemetry: &mut Telemetry,
-) -> Result<Vec<EpisodeSummary>, DaemonError> {
-    if config.period_us() != gvf_sim::world::STEP_US {
-        return Err(DaemonError::Runtime(format!(
-            "the demo needs tick.rate_hz = 20 (the simulator's step), got {}",
-            config.tick.rate_hz
-        )));
-    }
-    let mut out = Vec::new();
-    for name in DEMO_SCENARIOS {
-        let (s, m) = run_episode(config, models, name, seed, telemetry)?;
-        models = m;
-        out.push(s);
-    }
-    Ok(out)
 }
