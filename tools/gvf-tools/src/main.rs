@@ -1,29 +1,12 @@
 //! gvf-tools: the project's command line. A thin dispatcher: each command lives in its own
-//! `cmd_*.rs` file.
+//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`).
 
-mod bench_bus;
-mod bench_common;
-mod bench_loop;
-mod bench_replay;
-mod bench_stages;
-mod cmd_bench;
-mod cmd_eval;
-mod cmd_experiments;
-mod cmd_sim;
-mod cmd_train;
+mod bench;
 mod demo;
-mod eval_plot;
-mod eval_report;
-mod experiments_cases;
-mod experiments_controllers;
-mod experiments_episode;
-mod experiments_metrics;
-mod experiments_plots;
-mod experiments_predictor;
-mod experiments_report;
-mod experiments_trace;
-mod sim_bus;
-mod sim_plot;
+mod eval;
+mod experiments;
+mod sim;
+mod train;
 
 use clap::Parser;
 
@@ -35,15 +18,15 @@ enum Command {
     /// emergency-stop and follow-and-stop.
     Demo(demo::DemoArgs),
     /// Run the traffic simulator: open loop into an LCM log, or closed loop on the bus.
-    Sim(cmd_sim::SimArgs),
+    Sim(sim::SimArgs),
     /// The paper's experiments and the grid.
-    Experiments(cmd_experiments::ExperimentsArgs),
+    Experiments(experiments::ExperimentsArgs),
     /// The benchmark suite: stages, tick loop, bus, replay, memory.
-    Bench(cmd_bench::BenchArgs),
+    Bench(bench::BenchArgs),
     /// Train one GVF (front | rear | speed) with TD(0) and export ONNX + model card.
-    Train(cmd_train::TrainArgs),
+    Train(train::TrainArgs),
     /// Evaluate the GVFs against realised returns on held-out scenarios; tables and plots.
-    EvalPredictions(cmd_eval::EvalArgs),
+    EvalPredictions(eval::EvalArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -61,10 +44,10 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Sim(a) => cmd_sim::run(&a),
-        Command::Experiments(a) => cmd_experiments::run(&a),
-        Command::Bench(a) => cmd_bench::run(&a),
-        Command::Train(a) => cmd_train::run(&a),
-        Command::EvalPredictions(a) => cmd_eval::run(&a),
+        Command::Sim(a) => sim::run(&a),
+        Command::Experiments(a) => experiments::run(&a),
+        Command::Bench(a) => bench::run(&a),
+        Command::Train(a) => train::run(&a),
+        Command::EvalPredictions(a) => eval::run(&a),
     }
 }

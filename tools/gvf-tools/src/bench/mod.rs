@@ -5,6 +5,12 @@
 //! `docs/bench`): `results/PART.json`, `.hgrm` files per part, and `RESULTS.md`.
 //! `pong` is the bus benchmark's plain LCM peer.
 
+mod bus;
+mod common;
+mod replay;
+mod stages;
+mod tick_loop;
+
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -12,8 +18,7 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::bench_common::{init_ort, machine, model_set, write_json, Machine};
-use crate::{bench_bus, bench_loop, bench_replay, bench_stages};
+use common::{init_ort, machine, model_set, write_json, Machine};
 
 /// Which part of the suite.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -135,7 +140,7 @@ fn stages(a: &BenchArgs) -> Result<()> {
     let root = gvf_safetyd::config::project_root();
     let models = model_set(&root, &a.work_dir.join("models"))?;
     let (env, _) = init_ort()?;
-    let r = bench_stages::run(
+    let r = stages::run(
         &env,
         &models,
         &a.radar_log,
@@ -158,18 +163,18 @@ fn loops(a: &BenchArgs) -> Result<()> {
         ("lidar", &a.lidar_log, true),
     ] {
         for &rate in &a.rates {
-            let mut variants = vec![bench_loop::LoopVariant::AsConfigured];
+            let mut variants = vec![tick_loop::LoopVariant::AsConfigured];
             if a.compare_warm_up {
-                variants.push(bench_loop::LoopVariant::NoWarmUp);
+                variants.push(tick_loop::LoopVariant::NoWarmUp);
             }
             if a.compare_spin {
-                variants.push(bench_loop::LoopVariant::NoSpin);
+                variants.push(tick_loop::LoopVariant::NoSpin);
             }
             if a.compare_engine {
-                variants.push(bench_loop::LoopVariant::OrtEngine);
+                variants.push(tick_loop::LoopVariant::OrtEngine);
             }
             for variant in variants {
-                let o = bench_loop::LoopOptions {
+                let o = tick_loop::LoopOptions {
                     log_label: label.into(),
                     log: log.clone(),
                     lidar,
@@ -178,7 +183,7 @@ fn loops(a: &BenchArgs) -> Result<()> {
                     cyclictest: !a.no_cyclictest,
                     variant,
                 };
-                all.push(bench_loop::run_one(&env, &models, &o, &a.out_dir)?);
+                all.push(tick_loop::run_one(&env, &models, &o, &a.out_dir)?);
             }
         }
     }
@@ -194,7 +199,7 @@ fn replay(a: &BenchArgs) -> Result<()> {
     let daemon = sibling_bin("gvf-safetyd")?;
     std::fs::create_dir_all(&a.work_dir)?;
     let r = vec![
-        bench_replay::run_one(
+        replay::run_one(
             &env,
             &models,
             "radar",
@@ -204,7 +209,7 @@ fn replay(a: &BenchArgs) -> Result<()> {
             &daemon,
             &a.work_dir,
         )?,
-        bench_replay::run_one(
+        replay::run_one(
             &env,
             &models,
             "lidar",
@@ -228,7 +233,7 @@ fn alloc(a: &BenchArgs) -> Result<()> {
         std::process::Command::new(&bin)
     } else {
         let mut c = gvf_tests::netns_command(&bin);
-        c.env("LCM_DEFAULT_URL", bench_bus::BUS_URL);
+        c.env("LCM_DEFAULT_URL", bus::BUS_URL);
         c
     };
     cmd.arg(&a.radar_log)
@@ -251,7 +256,7 @@ fn alloc(a: &BenchArgs) -> Result<()> {
 
 fn bus(a: &BenchArgs) -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if let Some(status) = bench_bus::ensure_netns(&args)? {
+    if let Some(status) = bus::ensure_netns(&args)? {
         if !status.success() {
             bail!("bench bus inside scripts/netns-run failed ({status})");
         }
@@ -263,17 +268,17 @@ fn bus(a: &BenchArgs) -> Result<()> {
     let daemon = sibling_bin("gvf-safetyd")?;
     let mut r = Vec::new();
     for (label, lidar, points, lead_us) in [
-        ("radar", false, bench_stages::RADAR_POINTS, 2_000),
-        ("lidar", true, bench_stages::LIDAR_POINTS, 12_000),
+        ("radar", false, stages::RADAR_POINTS, 2_000),
+        ("lidar", true, stages::LIDAR_POINTS, 12_000),
     ] {
-        let o = bench_bus::BusOptions {
+        let o = bus::BusOptions {
             label: label.into(),
             lidar,
             points,
             duration_s: duration(a),
             lead_us,
         };
-        r.push(bench_bus::run_one(&models, &daemon, &o, &a.out_dir)?);
+        r.push(bus::run_one(&models, &daemon, &o, &a.out_dir)?);
     }
     save(a, "bus", m, r)
 }
@@ -298,7 +303,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Part::Alloc => alloc(a),
         Part::Bus => bus(a),
         Part::Report => report(&a.out_dir),
-        Part::Pong => bench_bus::pong(duration(a) + 30.0),
+        Part::Pong => bus::pong(duration(a) + 30.0),
         Part::All => {
             stages(a)?;
             replay(a)?;
@@ -322,7 +327,7 @@ fn bus_from_all(a: &BenchArgs) -> Result<()> {
         .arg(&a.work_dir)
         .arg("--duration")
         .arg(duration(a).to_string())
-        .env("LCM_DEFAULT_URL", bench_bus::BUS_URL);
+        .env("LCM_DEFAULT_URL", bus::BUS_URL);
     if a.quick {
         cmd.arg("--quick");
     }
@@ -474,7 +479,7 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let lidar = label.starts_with("lidar");
             // A comparison run with one of the daemon's timing aids off is shown, but is no
             // target.
-            let is_target = !bench_loop::LoopVariant::is_comparison_label(&label);
+            let is_target = !tick_loop::LoopVariant::is_comparison_label(&label);
             let tc = &l["tick_compute_us"];
             let j = &l["jitter_us"];
             let c = &l["cyclictest"];

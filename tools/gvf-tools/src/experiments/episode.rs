@@ -15,10 +15,10 @@ use gvf_safetyd::config::Config;
 use gvf_sim::sensors::SensorFrame;
 use gvf_sim::{CollisionKind, EgoCommand, World};
 
-use crate::experiments_cases::Case;
-use crate::experiments_controllers::{build, ControllerKind};
-use crate::experiments_metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
-use crate::experiments_predictor::OrtPredictor;
+use super::cases::Case;
+use super::controllers::{build, ControllerKind};
+use super::metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
+use super::predictor::OrtPredictor;
 
 /// Tick period, s.
 pub const DT_S: f64 = 0.05;

@@ -3,6 +3,9 @@
 //! ROC AUC of `prediction < beta` for "unsafe within the horizon", alarm lead times; prints a
 //! table, writes CSV/Markdown and Figure-3-style plots, and records the metrics in the cards.
 
+mod plot;
+mod report;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -18,7 +21,7 @@ use gvf_train::onnx_import::load_onnx;
 use gvf_train::policies::CorePolicies;
 use gvf_train::run::{cards_in, TAIL_TOLERANCE};
 
-use crate::eval_report::{fig3, write_reports, Row};
+use report::{fig3, write_reports, Row};
 
 /// Arguments of `gvf-tools eval-predictions`.
 #[derive(clap::Args, Debug, Clone)]
@@ -185,7 +188,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     if let Some(readme) = &args.readme {
-        crate::eval_report::write_readme(readme, &rows, &models, args)?;
+        report::write_readme(readme, &rows, &models, args)?;
     }
     Ok(())
 }

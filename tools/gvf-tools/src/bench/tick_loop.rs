@@ -29,7 +29,7 @@ use gvf_safetyd::Config;
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;
 
-use crate::bench_common::{daemon_config, pct, pct_header, pct_line, write_hgrm, ModelSet, Pct};
+use super::common::{daemon_config, pct, pct_header, pct_line, write_hgrm, ModelSet, Pct};
 
 /// Nice value of the tick thread and of cyclictest (the systemd unit's `Nice=-5`).
 pub const NICE: i32 = -5;

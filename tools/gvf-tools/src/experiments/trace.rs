@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::experiments_controllers::ControllerKind;
-use crate::experiments_episode::TracePoint;
+use super::controllers::ControllerKind;
+use super::episode::TracePoint;
 
 /// File name of an episode's trace inside the run's `traces/` directory.
 pub fn trace_path(dir: &Path, case_id: &str, seed: u64, controller: ControllerKind) -> PathBuf {

@@ -4,6 +4,15 @@
 //! `results.md` and the Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
 //! only the named cases; `--trace` writes every episode's ticks to `traces/`.
 
+mod cases;
+mod controllers;
+mod episode;
+mod metrics;
+mod plots;
+mod predictor;
+mod report;
+mod trace;
+
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -12,14 +21,14 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::experiments_cases::{build_cases, Case, CaseGroup};
-use crate::experiments_controllers::{fit_mpc_model, ControllerKind};
-use crate::experiments_episode::{run_episode, TracePoint};
-use crate::experiments_metrics::EpisodeMetrics;
-use crate::experiments_plots::write_fig4;
-use crate::experiments_predictor::OrtPredictor;
-use crate::experiments_report::{write_csv, write_markdown, RunInfo};
-use crate::experiments_trace::write_trace;
+use cases::{build_cases, Case, CaseGroup};
+use controllers::{fit_mpc_model, ControllerKind};
+use episode::{run_episode, TracePoint};
+use metrics::EpisodeMetrics;
+use plots::write_fig4;
+use predictor::OrtPredictor;
+use report::{write_csv, write_markdown, RunInfo};
+use trace::write_trace;
 
 /// Command-line arguments of `experiments`.
 #[derive(Debug, Clone, clap::Args)]

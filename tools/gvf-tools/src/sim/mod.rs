@@ -2,14 +2,17 @@
 //! into an LCM log (a built-in driver drives the ego) or closed loop on the LCM bus (the ego
 //! follows ACC_COMMAND.target_speed_mps), optionally plotting gaps and speeds.
 
-use crate::sim_bus::{run_closed_loop, ClosedLoopOptions};
-use crate::sim_plot::{plot_run, PlotSample};
+pub mod bus;
+mod plot;
+
 use anyhow::{bail, Context, Result};
+use bus::{run_closed_loop, ClosedLoopOptions};
 use gvf_sim::drivers::DriverKind;
 use gvf_sim::record::{record_log, RecordOptions};
 use gvf_sim::sensors::parse_lidar_resolution;
 use gvf_sim::ScenarioSpec;
 use msg_types::log::LogWriter;
+use plot::{plot_run, PlotSample};
 use std::io::BufWriter;
 use std::path::PathBuf;
 

@@ -41,7 +41,7 @@ use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
 use ort::value::{Tensor, TensorRef};
 use serde::Serialize;
 
-use crate::bench_common::{
+use super::common::{
     daemon_config, ns_histogram, pct, pct_header, pct_line, record, write_hgrm, ModelSet, Pct,
     LIDAR_ID,
 };

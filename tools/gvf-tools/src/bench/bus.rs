@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use crate::sim_bus::RawBytes;
+use crate::sim::bus::RawBytes;
 use anyhow::{bail, Context, Result};
 use gvf_safetyd::clock::{Clock, MonotonicClock};
 use gvf_safetyd::Config;
@@ -31,7 +31,7 @@ use gvf_tests::ChildGuard;
 use msg_types::{channels, EgoState, LcmMessage, PointCloud, SafetyState};
 use serde::Serialize;
 
-use crate::bench_common::{
+use super::common::{
     daemon_config, lidar_sensor, pct, pct_header, pct_line, peak_rss_kib, record, us_histogram,
     write_hgrm, ModelSet, Pct,
 };

@@ -18,7 +18,7 @@
 //! figure splits into the project's own code (Rust) and the rest (ONNX Runtime's C++).
 
 #[allow(dead_code)]
-mod bench_common;
+mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -244,7 +244,7 @@ struct Report {
 #[allow(clippy::too_many_arguments)]
 fn run_case(
     env: &ort::environment::Environment,
-    models: &bench_common::ModelSet,
+    models: &common::ModelSet,
     engine: InferenceEngine,
     label: &str,
     log: &PathBuf,
@@ -254,7 +254,7 @@ fn run_case(
     ticks: u64,
 ) -> Result<Case> {
     const WARM: u64 = 100;
-    let mut config = bench_common::daemon_config(models, 20.0, lidar);
+    let mut config = common::daemon_config(models, 20.0, lidar);
     config.models.engine = engine;
     let mut pipeline = Pipeline::new(&config, Models::load(env, &config)?)?;
     let decoder = InputDecoder::new(&config, std::sync::Arc::new(InputCounters::default()));
@@ -344,8 +344,8 @@ fn main() -> Result<()> {
         std::hint::black_box(vec![0u8; 100]);
     });
     let root = gvf_safetyd::config::project_root();
-    let models = bench_common::model_set(&root, &PathBuf::from(&work).join("models"))?;
-    let (env, _) = bench_common::init_ort()?;
+    let models = common::model_set(&root, &PathBuf::from(&work).join("models"))?;
+    let (env, _) = common::init_ort()?;
     let (radar, lidar) = (PathBuf::from(radar), PathBuf::from(lidar));
     let mut cases = Vec::new();
     let on_private_bus = {

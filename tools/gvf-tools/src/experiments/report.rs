@@ -8,9 +8,9 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use crate::cmd_experiments::EpisodeRecord;
-use crate::experiments_cases::{CaseGroup, GRID_SPEEDS_KMH};
-use crate::experiments_controllers::ControllerKind;
+use super::cases::{CaseGroup, GRID_SPEEDS_KMH};
+use super::controllers::ControllerKind;
+use super::EpisodeRecord;
 
 /// What the run was.
 #[derive(Debug, Clone)]
@@ -478,8 +478,8 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiments_cases::build_cases;
-    use crate::experiments_metrics::EpisodeMetrics;
+    use crate::experiments::cases::build_cases;
+    use crate::experiments::metrics::EpisodeMetrics;
 
     fn record(case: &str, seed: u64, k: ControllerKind, collision: bool) -> EpisodeRecord {
         let mut c = build_cases(true, 1, 1)

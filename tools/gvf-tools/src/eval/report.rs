@@ -10,8 +10,8 @@ use gvf_train::evaluate::{predict_episode, EvalEpisode, GammaStats};
 use gvf_train::net::GvfNet;
 use plotters::style::RGBColor;
 
-use crate::cmd_eval::{EvalArgs, Loaded};
-use crate::eval_plot::{plot_panels, Line, Panel};
+use super::plot::{plot_panels, Line, Panel};
+use super::{EvalArgs, Loaded};
 
 /// One (model, case) line of results.
 pub struct Row {

@@ -18,7 +18,7 @@ use gvf_safetyd::pipeline::Models;
 use gvf_safetyd::replay::{run_replay, ReplayOptions};
 use serde::Serialize;
 
-use crate::bench_common::{daemon_config, ModelSet};
+use super::common::{daemon_config, ModelSet};
 
 /// One replay measurement.
 #[derive(Debug, Clone, Serialize)]

@@ -10,10 +10,10 @@ use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::cmd_experiments::EpisodeRecord;
-use crate::experiments_cases::CaseGroup;
-use crate::experiments_controllers::ControllerKind;
-use crate::experiments_episode::TracePoint;
+use super::cases::CaseGroup;
+use super::controllers::ControllerKind;
+use super::episode::TracePoint;
+use super::EpisodeRecord;
 
 const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 const FONT: &str = "sans-serif";
