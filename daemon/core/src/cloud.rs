@@ -27,6 +27,11 @@ impl SensorKind {
             _ => None,
         }
     }
+
+    /// The LCM `sensor_kind` byte (0 lidar, 1 radar).
+    pub fn code(self) -> i8 {
+        self as i8
+    }
 }
 
 /// Errors for malformed cloud views.
@@ -121,6 +126,15 @@ impl<'a> CloudView<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sensor_kind_codes_are_the_lcm_bytes() {
+        for (kind, code) in [(SensorKind::Lidar, 0), (SensorKind::Radar, 1)] {
+            assert_eq!(kind.code(), code);
+            assert_eq!(SensorKind::from_i8(code), Some(kind));
+        }
+        assert_eq!(SensorKind::from_i8(2), None);
+    }
 
     #[test]
     fn validates_lengths() {

@@ -109,14 +109,13 @@ pub struct Rig {
 impl Rig {
     /// From the simulator's sensor specs (the default rig plus the roof LIDAR covers every id the
     /// simulator writes; a deployment passes its own).
-    pub fn from_specs(specs: &[SensorSpec]) -> Result<Self> {
-        let mut by_id = HashMap::new();
-        for s in specs {
-            let kind = SensorKind::from_i8(s.kind().code())
-                .ok_or_else(|| TrainError::Upstream(format!("sensor kind of {}", s.id)))?;
-            by_id.insert(s.id.clone(), (kind, s.extrinsics));
+    pub fn from_specs(specs: &[SensorSpec]) -> Self {
+        Rig {
+            by_id: specs
+                .iter()
+                .map(|s| (s.id.clone(), (s.kind(), s.extrinsics)))
+                .collect(),
         }
-        Ok(Rig { by_id })
     }
 
     /// From `(sensor_id, kind, vehicle_from_sensor)` entries, e.g. a daemon config's
@@ -133,7 +132,7 @@ impl Rig {
     }
 
     /// The simulator's default radars and its roof LIDAR.
-    pub fn simulator_default() -> Result<Self> {
+    pub fn simulator_default() -> Self {
         let mut specs = gvf_sim::sensors::default_rig();
         specs.push(gvf_sim::sensors::lidar_roof(32, 512));
         Self::from_specs(&specs)

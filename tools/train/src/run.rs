@@ -156,7 +156,7 @@ pub fn train_and_export<S: ProgressSink>(opts: &RunOptions, sink: &mut S) -> Res
         let mut buffer = ReplayBuffer::new(cfg.replay_capacity, schema_for(opts.cumulant).len())?;
         let (rig, perception) = match &opts.log_vehicle {
             Some((rig, perception)) => (rig.clone(), *perception),
-            None => (Rig::simulator_default()?, training_perception()),
+            None => (Rig::simulator_default(), training_perception()),
         };
         let summary = load_logs(
             opts.cumulant,

@@ -4,7 +4,7 @@
 //! Collisions terminate (continuation 0, safety cumulant 0); the scenario's time limit does not.
 
 use gvf_core::cumulant::Cumulant;
-use gvf_core::{CloudView, EgoInput, SensorKind};
+use gvf_core::{CloudView, EgoInput};
 use gvf_sim::sensors::{SensorFrame, SensorSpec};
 use gvf_sim::world::derive_seed;
 use gvf_sim::{CollisionKind, EgoCommand, ScenarioSpec, Truth, World};
@@ -108,11 +108,8 @@ impl SimEnv {
             .collect();
         let mut views = Vec::with_capacity(self.frame.clouds.len());
         for (c, iso) in self.frame.clouds.iter().zip(&isos) {
-            let kind = SensorKind::from_i8(c.kind.code()).ok_or_else(|| {
-                TrainError::Upstream(format!("sensor kind code {}", c.kind.code()))
-            })?;
             let view = CloudView::new(
-                kind,
+                c.kind,
                 iso,
                 &c.cloud.x,
                 &c.cloud.y,

@@ -3,82 +3,25 @@
 //! ROC AUC of `prediction < beta` for "unsafe within the horizon", alarm lead times; prints a
 //! table, writes CSV/Markdown and Figure-3-style plots, and records the metrics in the cards.
 
+mod inputs;
 mod plot;
 mod report;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use gvf_core::cumulant::{Cumulant, GAMMAS};
 use gvf_core::model_card::ModelCard;
-use gvf_train::card::{read_card, verify_card, write_card};
+use gvf_train::card::write_card;
 use gvf_train::evaluate::{
     default_cases, run_case, run_case_driven, score, AccCaDriver, EvalEpisode,
 };
-use gvf_train::net::GvfNet;
-use gvf_train::onnx_import::load_onnx;
 use gvf_train::policies::CorePolicies;
-use gvf_train::run::{cards_in, TAIL_TOLERANCE};
+use gvf_train::run::TAIL_TOLERANCE;
 
+use inputs::load_models;
+pub use inputs::EvalArgs;
 use report::{fig3, write_reports, Row};
-
-/// Arguments of `gvf-tools eval-predictions`.
-#[derive(clap::Args, Debug, Clone)]
-pub struct EvalArgs {
-    /// Folder with NAME.onnx + NAME.card.json (one per cumulant).
-    #[arg(long, default_value = "models")]
-    pub models: PathBuf,
-    /// Output folder for eval.csv, eval.md and the plots.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Held-out episodes per scenario.
-    #[arg(long, default_value_t = 8)]
-    pub episodes: u64,
-    /// Seed of the held-out episodes (distinct seed stream from training).
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Alarm threshold beta for the lead times.
-    #[arg(long, default_value_t = 0.5)]
-    pub beta: f32,
-    /// Do not write the metrics back into the cards.
-    #[arg(long)]
-    pub no_update_cards: bool,
-    /// Also write the model README (training commands, metrics, date) here.
-    #[arg(long, value_name = "FILE")]
-    pub readme: Option<PathBuf>,
-    /// Also copy the Figure-3 PNGs into this folder (e.g. docs/img).
-    #[arg(long, value_name = "DIR")]
-    pub docs_img: Option<PathBuf>,
-}
-
-/// A loaded model.
-pub struct Loaded {
-    /// Card path.
-    pub card_path: PathBuf,
-    /// Card.
-    pub card: ModelCard,
-    /// Network (the ONNX file's weights).
-    pub net: GvfNet,
-}
-
-fn load_models(dir: &Path) -> Result<Vec<Loaded>> {
-    let mut out = Vec::new();
-    for card_path in cards_in(dir)? {
-        let card = read_card(&card_path)?;
-        verify_card(&card, dir).with_context(|| format!("{}", card_path.display()))?;
-        let net = load_onnx(&dir.join(&card.onnx_file))?;
-        out.push(Loaded {
-            card_path,
-            card,
-            net,
-        });
-    }
-    if out.is_empty() {
-        bail!("no *.card.json in {}", dir.display());
-    }
-    Ok(out)
-}
 
 fn episodes(
     args: &EvalArgs,
@@ -156,7 +99,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             figures.extend(fig3(&args.out, &case.name, "ACC/CA", &ep, &f.net, &r.net)?);
         }
     }
-    let summary = write_reports(&args.out, &rows, args, &models)?;
+    let summary = write_reports(&args.out, &rows, args)?;
     print!("{summary}");
     if let Some(dir) = &args.docs_img {
         std::fs::create_dir_all(dir)?;

@@ -10,8 +10,8 @@ use gvf_train::evaluate::{predict_episode, EvalEpisode, GammaStats};
 use gvf_train::net::GvfNet;
 use plotters::style::RGBColor;
 
+use super::inputs::{EvalArgs, Loaded};
 use super::plot::{plot_panels, Line, Panel};
-use super::{EvalArgs, Loaded};
 
 /// One (model, case) line of results.
 pub struct Row {
@@ -192,12 +192,7 @@ fn targets_markdown(rows: &[Row], beta: f64) -> String {
 }
 
 /// Write `eval.csv` and `eval.md` into `out`; returns the text table for the terminal.
-pub fn write_reports(
-    out: &Path,
-    rows: &[Row],
-    args: &EvalArgs,
-    _models: &[Loaded],
-) -> Result<String> {
+pub fn write_reports(out: &Path, rows: &[Row], args: &EvalArgs) -> Result<String> {
     let mut csv = String::from(
         "model,case,episodes,gamma,n,rmse,corr,auc,auc_safe_now,auc_true_gap,lead_s,lead_events\n",
     );

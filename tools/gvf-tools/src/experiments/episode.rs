@@ -5,10 +5,10 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use gvf_baselines::predictor::{NoPredictor, Predictor, HORIZONS};
 use gvf_baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
-use gvf_core::cloud::{CloudView, SensorKind};
+use gvf_core::cloud::CloudView;
 use gvf_core::control::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};
 use gvf_safetyd::config::Config;
@@ -107,9 +107,8 @@ pub fn run_episode(
             }
             let mut views = Vec::with_capacity(frame.clouds.len());
             for (c, iso) in frame.clouds.iter().zip(&isos) {
-                let kind = SensorKind::from_i8(c.kind.code()).context("sensor kind")?;
                 views.push(CloudView::new(
-                    kind,
+                    c.kind,
                     iso,
                     &c.cloud.x,
                     &c.cloud.y,

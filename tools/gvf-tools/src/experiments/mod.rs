@@ -10,6 +10,7 @@ mod episode;
 mod metrics;
 mod plots;
 mod predictor;
+mod record;
 mod report;
 mod trace;
 
@@ -21,12 +22,12 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use cases::{build_cases, Case, CaseGroup};
+use cases::{build_cases, CaseGroup};
 use controllers::{fit_mpc_model, ControllerKind};
-use episode::{run_episode, TracePoint};
-use metrics::EpisodeMetrics;
+use episode::run_episode;
 use plots::write_fig4;
 use predictor::OrtPredictor;
+use record::EpisodeRecord;
 use report::{write_csv, write_markdown, RunInfo};
 use trace::write_trace;
 
@@ -61,16 +62,6 @@ pub struct ExperimentsArgs {
     /// Write every episode's ticks to `OUT/traces/<case>-s<seed>-<controller>.csv`.
     #[arg(long)]
     pub trace: bool,
-}
-
-/// One finished episode.
-#[derive(Debug, Clone)]
-pub struct EpisodeRecord {
-    pub case: Case,
-    pub seed: u64,
-    pub controller: ControllerKind,
-    pub metrics: EpisodeMetrics,
-    pub trace: Vec<TracePoint>,
 }
 
 struct Job {

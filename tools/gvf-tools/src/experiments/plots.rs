@@ -13,7 +13,7 @@ use plotters::prelude::*;
 use super::cases::CaseGroup;
 use super::controllers::ControllerKind;
 use super::episode::TracePoint;
-use super::EpisodeRecord;
+use super::record::EpisodeRecord;
 
 const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 const FONT: &str = "sans-serif";

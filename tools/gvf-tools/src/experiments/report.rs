@@ -10,7 +10,7 @@ use anyhow::Result;
 
 use super::cases::{CaseGroup, GRID_SPEEDS_KMH};
 use super::controllers::ControllerKind;
-use super::EpisodeRecord;
+use super::record::EpisodeRecord;
 
 /// What the run was.
 #[derive(Debug, Clone)]

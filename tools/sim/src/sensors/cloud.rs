@@ -1,7 +1,7 @@
 //! Structure-of-arrays point clouds in a sensor's own frame, reused between steps.
 
-use super::rig::SensorKind;
 use crate::geometry::Extrinsics;
+use gvf_core::SensorKind;
 
 /// Points as parallel f32 arrays (x, y, z in m; intensity; radial velocity in m/s, + = receding).
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -10,7 +10,7 @@ pub use cloud::{Cloud, SensorCloud, SensorFrame};
 pub use lidar::{LidarModel, LidarParams};
 pub use radar::{RadarModel, RadarParams};
 pub use rig::{
-    default_rig, default_rig_with_lidar, lidar_roof, parse_lidar_resolution, SensorKind,
-    SensorModelSpec, SensorSpec,
+    default_rig, default_rig_with_lidar, lidar_roof, parse_lidar_resolution, SensorModelSpec,
+    SensorSpec,
 };
 pub use scene::{Scene, SceneBox};

@@ -5,24 +5,8 @@ use super::lidar::LidarParams;
 use super::radar::RadarParams;
 use crate::error::SimError;
 use crate::geometry::{Extrinsics, EGO_GEOMETRY};
+use gvf_core::SensorKind;
 use std::f32::consts::PI;
-
-/// Kind of sensor, with the `point_cloud_t.sensor_kind` codes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SensorKind {
-    Lidar,
-    Radar,
-}
-
-impl SensorKind {
-    /// `point_cloud_t::KIND_LIDAR` = 0, `KIND_RADAR` = 1.
-    pub fn code(self) -> i8 {
-        match self {
-            SensorKind::Lidar => 0,
-            SensorKind::Radar => 1,
-        }
-    }
-}
 
 /// The model behind a sensor.
 #[derive(Debug, Clone, PartialEq)]
