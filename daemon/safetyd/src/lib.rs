@@ -3,10 +3,10 @@
 //! (the tick loop on its schedule, live or from a log) → [`stages`] (latch, perception,
 //! features, GVF inference with [`model`], control, rear alert, RSS) → [`output`] (sinks,
 //! record, telemetry); [`config`] and [`setup`] are what happens before the first tick.
+//! `gvf-tools demo` drives the same pipeline closed loop against the simulator in-process.
 
 pub mod bus;
 pub mod config;
-pub mod demo;
 pub mod error;
 pub mod input;
 pub mod model;

@@ -1,6 +1,6 @@
-//! `gvf-safetyd`: run (live on LCM), print-config, replay (log → log), demo (closed loop
-//! against the simulator in-process). Exit codes as `gvf_safetyd::error` documents them: 0 done,
-//! 2 the run could not start, 3 an I/O failure during or after it, 1 any other failure.
+//! `gvf-safetyd`: run (live on LCM), print-config, replay (log → log). Exit codes as
+//! `gvf_safetyd::error` documents them: 0 done, 2 the run could not start, 3 an I/O failure
+//! during or after it, 1 any other failure.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,15 +53,6 @@ enum Command {
         #[arg(long, value_name = "X")]
         speed: Option<f64>,
     },
-    /// Closed loop against the simulator in-process: emergency-stop and follow-and-stop.
-    Demo {
-        /// TOML configuration file.
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-        /// Scenario seed.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-    },
 }
 
 fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
@@ -73,8 +64,8 @@ fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
     Ok(stop)
 }
 
-/// Writes `text` and a newline to stdout. A closed stdout (`gvf-safetyd demo | head`) is not an
-/// error of the run: the write fails quietly instead of panicking like `println!`.
+/// Writes `text` and a newline to stdout. A closed stdout (`gvf-safetyd print-config | head`) is
+/// not an error of the run: the write fails quietly instead of panicking like `println!`.
 fn say(text: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stdout().lock(), "{text}");
@@ -82,49 +73,34 @@ fn say(text: &str) {
 
 /// The run's summary on stdout and its histogram files; a histogram file that cannot be written
 /// fails the run with [`DaemonError::WriteOutput`] (exit code 3) after everything else is out.
-fn finish(
-    config: &Config,
-    telemetry: &Telemetry,
-    report: Option<&RunReport>,
-) -> Result<(), DaemonError> {
+fn finish(config: &Config, telemetry: &Telemetry, r: &RunReport) -> Result<(), DaemonError> {
     if config.telemetry.print_table {
         say(&telemetry.table());
     }
-    if let Some(r) = report {
+    say(&format!(
+        "ticks {}  deadline misses {}  received {}  malformed {}  unknown channel {}  unknown sensor {}  stale {}  future {}  dropped {}  kernel-dropped datagrams {}  undelivered {}  witnessed {}  witness drops {}  fail-safe entries {}",
+        r.ticks.ticks,
+        r.deadline_misses,
+        r.input.received,
+        r.input.malformed(),
+        r.input.unknown_channel,
+        r.input.unknown_sensor,
+        r.ticks.latch.stale,
+        r.ticks.latch.future,
+        r.input.dropped + r.ticks.latch_dropped,
+        r.input.kernel_dropped,
+        r.input.undelivered(),
+        r.input.witnessed,
+        r.input.witness_dropped,
+        r.ticks.fail_safe_entries
+    ));
+    if let Some(rec) = r.record {
         say(&format!(
-            "ticks {}  deadline misses {}  received {}  malformed {}  unknown channel {}  unknown sensor {}  stale {}  future {}  dropped {}  kernel-dropped datagrams {}  undelivered {}  witnessed {}  witness drops {}  fail-safe entries {}",
-            r.ticks.ticks,
-            r.deadline_misses,
-            r.input.received,
-            r.input.malformed(),
-            r.input.unknown_channel,
-            r.input.unknown_sensor,
-            r.ticks.latch.stale,
-            r.ticks.latch.future,
-            r.input.dropped + r.ticks.latch_dropped,
-            r.input.kernel_dropped,
-            r.input.undelivered(),
-            r.input.witnessed,
-            r.input.witness_dropped,
-            r.ticks.fail_safe_entries
+            "record: {} events written, {} dropped",
+            rec.events, rec.dropped
         ));
-        if let Some(rec) = r.record {
-            say(&format!(
-                "record: {} events written, {} dropped",
-                rec.events, rec.dropped
-            ));
-        }
     }
-    let dir = &config.telemetry.histogram_dir;
-    if !dir.as_os_str().is_empty() {
-        let paths = telemetry
-            .write_hgrm_files(dir)
-            .map_err(|source| DaemonError::WriteOutput {
-                path: dir.clone(),
-                source,
-            })?;
-        tracing::info!(dir = %dir.display(), files = paths.len(), "histograms written");
-    }
+    telemetry.write_histograms(&config.telemetry.histogram_dir)?;
     Ok(())
 }
 
@@ -142,7 +118,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             check_bus_policy(&url, cfg)?;
             let stop = install_stop_handler()?;
             let report = run_live(cfg, &url, p.models, stop, record.as_deref())?;
-            finish(cfg, &report.telemetry, Some(&report))
+            finish(cfg, &report.telemetry, &report)
         }
         Command::Replay {
             input,
@@ -175,28 +151,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             };
             let report = run_replay(cfg, p.models, &opts, stop)?;
             tracing::info!(out = %opts.output.display(), ticks = report.ticks.ticks, "replay written");
-            finish(cfg, &report.telemetry, Some(&report))
-        }
-        Command::Demo { config, seed } => {
-            let p = prepare(config.as_deref())?;
-            let cfg = &p.config;
-            let mut telemetry = Telemetry::new();
-            let summaries = gvf_safetyd::demo::run_demo(cfg, p.models, seed, &mut telemetry)?;
-            say(&format!(
-                "gvf-safetyd demo: closed loop against gvf_sim in-process, shipped models, {} Hz",
-                cfg.tick.rate_hz
-            ));
-            for s in &summaries {
-                say(&s.to_string());
-            }
-            say("");
-            finish(cfg, &telemetry, None)?;
-            if summaries.iter().any(|s| s.collision.is_some()) {
-                return Err(DaemonError::Runtime(
-                    "a demo scenario ended in a collision".into(),
-                ));
-            }
-            Ok(())
+            finish(cfg, &report.telemetry, &report)
         }
     }
 }

@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 
 use hdrhistogram::Histogram;
 
+use crate::error::DaemonError;
+
 /// Highest value tracked, µs (60 s); larger values are clamped.
 const MAX_US: u64 = 60_000_000;
 
@@ -207,6 +209,22 @@ impl Telemetry {
             );
         }
         s
+    }
+
+    /// Write the `.hgrm` files to `dir` if it is not empty (`telemetry.histogram_dir`), after a
+    /// run: a file that cannot be written is [`DaemonError::WriteOutput`].
+    pub fn write_histograms(&self, dir: &Path) -> Result<(), DaemonError> {
+        if dir.as_os_str().is_empty() {
+            return Ok(());
+        }
+        let paths = self
+            .write_hgrm_files(dir)
+            .map_err(|source| DaemonError::WriteOutput {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        tracing::info!(dir = %dir.display(), files = paths.len(), "histograms written");
+        Ok(())
     }
 
     /// Write one `NAME.hgrm` per histogram into `dir` (created if needed); returns the paths.

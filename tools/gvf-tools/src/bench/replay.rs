@@ -18,7 +18,7 @@ use gvf_safetyd::run::{run_replay, ReplayOptions};
 use gvf_safetyd::stages::Models;
 use serde::Serialize;
 
-use crate::bench_common::{daemon_config, ModelSet};
+use super::common::{daemon_config, ModelSet};
 
 /// One replay measurement.
 #[derive(Debug, Clone, Serialize)]

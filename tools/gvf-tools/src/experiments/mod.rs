@@ -4,6 +4,16 @@
 //! `results.md` and the Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
 //! only the named cases; `--trace` writes every episode's ticks to `traces/`.
 
+mod cases;
+mod controllers;
+mod episode;
+mod metrics;
+mod plots;
+mod predictor;
+mod record;
+mod report;
+mod trace;
+
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -12,14 +22,14 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::experiments_cases::{build_cases, Case, CaseGroup};
-use crate::experiments_controllers::{fit_mpc_model, ControllerKind};
-use crate::experiments_episode::{run_episode, TracePoint};
-use crate::experiments_metrics::EpisodeMetrics;
-use crate::experiments_plots::write_fig4;
-use crate::experiments_predictor::OrtPredictor;
-use crate::experiments_report::{write_csv, write_markdown, RunInfo};
-use crate::experiments_trace::write_trace;
+use cases::{build_cases, CaseGroup};
+use controllers::{fit_mpc_model, ControllerKind};
+use episode::run_episode;
+use plots::write_fig4;
+use predictor::OrtPredictor;
+use record::EpisodeRecord;
+use report::{write_csv, write_markdown, RunInfo};
+use trace::write_trace;
 
 /// Command-line arguments of `experiments`.
 #[derive(Debug, Clone, clap::Args)]
@@ -52,16 +62,6 @@ pub struct ExperimentsArgs {
     /// Write every episode's ticks to `OUT/traces/<case>-s<seed>-<controller>.csv`.
     #[arg(long)]
     pub trace: bool,
-}
-
-/// One finished episode.
-#[derive(Debug, Clone)]
-pub struct EpisodeRecord {
-    pub case: Case,
-    pub seed: u64,
-    pub controller: ControllerKind,
-    pub metrics: EpisodeMetrics,
-    pub trace: Vec<TracePoint>,
 }
 
 struct Job {

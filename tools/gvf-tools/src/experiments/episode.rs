@@ -5,20 +5,20 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
-use gvf_core::baselines::predictor::{NoPredictor, Predictor, HORIZONS};
-use gvf_core::baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
-use gvf_core::cloud::{CloudView, SensorKind};
+use anyhow::Result;
+use gvf_baselines::predictor::{NoPredictor, Predictor, HORIZONS};
+use gvf_baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
+use gvf_core::cloud::CloudView;
 use gvf_core::control::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};
 use gvf_safetyd::config::Config;
 use gvf_sim::sensors::SensorFrame;
 use gvf_sim::{CollisionKind, EgoCommand, World};
 
-use crate::experiments_cases::Case;
-use crate::experiments_controllers::{build, ControllerKind};
-use crate::experiments_metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
-use crate::experiments_predictor::OrtPredictor;
+use super::cases::Case;
+use super::controllers::{build, ControllerKind};
+use super::metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
+use super::predictor::OrtPredictor;
 
 /// Tick period, s.
 pub const DT_S: f64 = 0.05;
@@ -107,9 +107,8 @@ pub fn run_episode(
             }
             let mut views = Vec::with_capacity(frame.clouds.len());
             for (c, iso) in frame.clouds.iter().zip(&isos) {
-                let kind = SensorKind::from_i8(c.kind.code()).context("sensor kind")?;
                 views.push(CloudView::new(
-                    kind,
+                    c.kind,
                     iso,
                     &c.cloud.x,
                     &c.cloud.y,
