@@ -321,7 +321,7 @@ mod tests {
     #[test]
     fn a_bad_url_is_a_set_up_error_naming_it() {
         let e = LcmSink::new("nosuch://").err().unwrap();
-        let chain = format!("{:#}", anyhow::Error::from(e));
+        let chain = crate::DaemonError::from(e).report();
         assert!(chain.contains("nosuch://"), "{chain}");
     }
 }
