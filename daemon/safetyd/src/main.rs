@@ -36,7 +36,7 @@ enum Command {
         #[arg(long, value_name = "FILE.lcmlog")]
         record: Option<PathBuf>,
     },
-    /// Print the full default configuration as TOML.
+    /// Print the full default configuration as TOML, the model cards as they resolve now.
     PrintConfig,
     /// Replay an LCM log: ticks from log time, outputs written to OUT (deterministic).
     Replay {
@@ -131,7 +131,7 @@ fn finish(
 fn run(cli: Cli) -> Result<(), DaemonError> {
     match cli.command {
         Command::PrintConfig => {
-            say(Config::default().to_toml().trim_end());
+            say(gvf_safetyd::config::print_config().trim_end());
             Ok(())
         }
         Command::Run { config, record } => {

@@ -1,10 +1,11 @@
 //! The daemon's configuration: TOML via serde (`deny_unknown_fields` everywhere), one section
 //! per file with its built-in defaults (the paper's parameters, the simulator's front and rear
-//! radar, the shipped models) and its validation; [`load`] reads a file. Errors name the file,
-//! the line and the field.
+//! radar, the shipped models) and its validation; [`load`] reads a file, resolving the default
+//! model paths against the [`data_dir`]. Errors name the file, the line and the field.
 
 mod bus;
 mod control;
+mod data_dir;
 mod error;
 mod load;
 mod models;
@@ -21,8 +22,9 @@ use serde::{Deserialize, Serialize};
 
 pub use bus::BusConfig;
 pub use control::{ControllerConfig, FailSafeConfig, RearAlertConfig};
+pub use data_dir::{data_dir, project_root, DataDir, DataDirSource, DATA_DIR_ENV};
 pub use error::ConfigError;
-pub use load::{load, project_root};
+pub use load::{load, print_config, resolved_defaults};
 pub use models::ModelsConfig;
 pub use sensors::{default_sensors, SensorConfig, MAX_SENSOR_ID_BYTES};
 pub use telemetry::TelemetryConfig;
