@@ -346,6 +346,31 @@ pub fn run_with_timeout(mut cmd: Command, timeout: Duration) -> Output {
     }
 }
 
+/// Records an open-loop simulator log: `TOOLS sim --scenario SCENARIO --seed SEED --duration
+/// DURATION_S [EXTRA...] --out PATH` with `tools` a `gvf-tools` binary; panics with its stderr
+/// when it fails.
+pub fn record_sim_log(
+    tools: &Path,
+    path: &Path,
+    scenario: &str,
+    seed: u64,
+    duration_s: f64,
+    extra: &[&str],
+) {
+    let mut c = Command::new(tools);
+    c.args(["sim", "--scenario", scenario, "--seed", &seed.to_string()])
+        .args(["--duration", &duration_s.to_string()])
+        .args(extra)
+        .arg("--out")
+        .arg(path);
+    let out = run_with_timeout(c, Duration::from_secs(120));
+    assert!(
+        out.status.success(),
+        "gvf-tools sim: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// A child process in its own process group, killed (whole group, SIGKILL) and reaped on
 /// drop unless it has already exited.
 pub struct ChildGuard {

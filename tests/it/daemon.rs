@@ -17,8 +17,8 @@ use gvf_core::model_card::ModelCard;
 use gvf_core::{Cumulant, FeatureSchema, GAMMAS};
 use gvf_safetyd::Config;
 use gvf_tests::{
-    in_netns, lcm_tool, netns_command, peer_script, poll_until, python_command, run_with_timeout,
-    workspace_bin, workspace_root, ChildGuard, PythonPeer, TempDir,
+    in_netns, lcm_tool, netns_command, peer_script, poll_until, python_command, record_sim_log,
+    run_with_timeout, workspace_bin, workspace_root, ChildGuard, PythonPeer, TempDir,
 };
 use gvf_train::card::{export_layers, CardInputs};
 use msg_types::log::{LogEvent, LogReader, LogWriter};
@@ -156,7 +156,20 @@ fn print_config_prints_the_full_default_config() {
     );
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    let parsed = Config::from_toml(&text, Path::new("print-config")).expect("parses back");
+    let mut parsed = Config::from_toml(&text, Path::new("print-config")).expect("parses back");
+    // The model cards as they resolve now (absolute: the shipped models of this tree), the
+    // rest the built-in default.
+    let m = &parsed.models;
+    let shipped = workspace_root().join("models").canonicalize().unwrap();
+    for (card, name) in [
+        (&m.front_card, "front_safety.card.json"),
+        (&m.rear_card, "rear_safety.card.json"),
+        (&m.speed_card, "speed.card.json"),
+    ] {
+        assert!(card.is_absolute(), "{card:?}");
+        assert_eq!(card.canonicalize().unwrap(), shipped.join(name));
+    }
+    parsed.models = Config::default().models;
     assert_eq!(parsed, Config::default());
     for section in [
         "[tick]",
@@ -172,27 +185,92 @@ fn print_config_prints_the_full_default_config() {
     }
 }
 
-#[test]
-fn default_config_matches_the_simulator_rig() {
-    let c = Config::default();
-    let rig = gvf_sim::sensors::default_rig();
-    assert_eq!(c.sensors.len(), rig.len());
-    for (s, r) in c.sensors.iter().zip(&rig) {
-        assert_eq!(s.id, r.id);
+/// `config`'s sensors are `rig` (ids, kinds, mountings, in order) on the simulator's car.
+fn assert_matches_rig(label: &str, config: &Config, rig: &[gvf_sim::sensors::SensorSpec]) {
+    let ids: Vec<&str> = config.sensors.iter().map(|s| s.id.as_str()).collect();
+    let sim_ids: Vec<&str> = rig.iter().map(|r| r.id.as_str()).collect();
+    assert_eq!(ids, sim_ids, "{label}");
+    for (s, r) in config.sensors.iter().zip(rig) {
+        let kind = match r.kind() {
+            gvf_sim::sensors::SensorKind::Lidar => gvf_core::SensorKind::Lidar,
+            gvf_sim::sensors::SensorKind::Radar => gvf_core::SensorKind::Radar,
+        };
+        assert_eq!(s.kind, kind, "{label}: {}", s.id);
         let a = s.extrinsics.vehicle_from_sensor();
         let b = r.extrinsics.vehicle_from_sensor();
         assert!(
             (a.translation.vector - b.translation.vector).norm() < 1e-5,
-            "{}",
+            "{label}: {}",
             s.id
         );
-        assert!(a.rotation.angle_to(&b.rotation) < 1e-5, "{}", s.id);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-5, "{label}: {}", s.id);
     }
-    let g = gvf_sim::EGO_GEOMETRY;
-    let d = c.perception.geometry;
-    assert!((d.front_bumper_x_m - g.front_bumper_x_m).abs() < 1e-5);
-    assert!((d.rear_bumper_x_m - g.rear_bumper_x_m).abs() < 1e-5);
-    assert!((d.width_m - g.width_m).abs() < 1e-5);
+    assert_eq!(config.perception.geometry, gvf_sim::EGO_GEOMETRY, "{label}");
+}
+
+#[test]
+fn default_config_matches_the_simulator_rig() {
+    let rig = gvf_sim::sensors::default_rig();
+    assert_matches_rig("built-in default", &Config::default(), &rig);
+}
+
+/// `config/examples/NAME`, loaded by the daemon's loader.
+fn example(name: &str) -> Config {
+    let p = workspace_root().join("config/examples").join(name);
+    gvf_safetyd::config::load(Some(&p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn the_simulator_rigs_match_the_shipped_examples() {
+    let radar = gvf_sim::sensors::default_rig();
+    assert_matches_rig("radar-only.toml", &example("radar-only.toml"), &radar);
+    let lidar = gvf_sim::sensors::default_rig_with_lidar(128, 1024);
+    assert_matches_rig("lidar-roof.toml", &example("lidar-roof.toml"), &lidar);
+}
+
+/// The `unknown sensor N` count of a replay's summary line.
+fn unknown_sensor_count(stdout: &str) -> u64 {
+    let (_, rest) = stdout
+        .split_once("unknown sensor ")
+        .unwrap_or_else(|| panic!("no summary in:\n{stdout}"));
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn the_lidar_example_uses_the_simulators_lidar_that_the_default_rig_ignores() {
+    let dir = TempDir::new("daemon-lidar-example");
+    let input = dir.join("lidar.lcmlog");
+    let tools = workspace_bin("gvf-tools");
+    record_sim_log(
+        &tools,
+        &input,
+        "emergency-stop",
+        1,
+        3.0,
+        &["--lidar", "16x256"],
+    );
+    let replay_stdout = |config: &Path| {
+        let mut c = Command::new(daemon());
+        c.args(["replay", "--in"])
+            .arg(&input)
+            .arg("--out")
+            .arg(dir.join("out.lcmlog"))
+            .arg("--config")
+            .arg(config);
+        let out = run_with_timeout(c, Duration::from_secs(120));
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{config:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+    };
+    let examples = workspace_root().join("config/examples");
+    let radar_only = replay_stdout(&examples.join("radar-only.toml"));
+    assert!(unknown_sensor_count(&radar_only) > 0, "{radar_only}");
+    let lidar = replay_stdout(&examples.join("lidar-roof.toml"));
+    assert_eq!(unknown_sensor_count(&lidar), 0, "{lidar}");
 }
 
 /// Runs `gvf-safetyd replay` with `config` (and extra env) and expects exit code 2 with all of
@@ -336,23 +414,13 @@ fn bad_config_models_and_library_exit_2_before_any_tick() {
 /// An open-loop simulator log (no network): the daemon's replay input.
 fn sim_log(dir: &TempDir, scenario: &str, seed: u64) -> PathBuf {
     let path = dir.join(format!("{scenario}-{seed}.lcmlog"));
-    let mut c = Command::new(workspace_bin("gvf-tools"));
-    c.args([
-        "sim",
-        "--scenario",
+    record_sim_log(
+        &workspace_bin("gvf-tools"),
+        &path,
         scenario,
-        "--seed",
-        &seed.to_string(),
-        "--duration",
-        "12",
-        "--out",
-    ])
-    .arg(&path);
-    let out = run_with_timeout(c, Duration::from_secs(120));
-    assert!(
-        out.status.success(),
-        "gvf-tools sim: {}",
-        String::from_utf8_lossy(&out.stderr)
+        seed,
+        12.0,
+        &[],
     );
     path
 }

@@ -4,6 +4,7 @@
 
 mod daemon;
 mod experiments;
+mod install;
 mod interop;
 mod models;
 mod reliability;
