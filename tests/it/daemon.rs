@@ -191,11 +191,7 @@ fn assert_matches_rig(label: &str, config: &Config, rig: &[gvf_sim::sensors::Sen
     let sim_ids: Vec<&str> = rig.iter().map(|r| r.id.as_str()).collect();
     assert_eq!(ids, sim_ids, "{label}");
     for (s, r) in config.sensors.iter().zip(rig) {
-        let kind = match r.kind() {
-            gvf_sim::sensors::SensorKind::Lidar => gvf_core::SensorKind::Lidar,
-            gvf_sim::sensors::SensorKind::Radar => gvf_core::SensorKind::Radar,
-        };
-        assert_eq!(s.kind, kind, "{label}: {}", s.id);
+        assert_eq!(s.kind, r.kind(), "{label}: {}", s.id);
         let a = s.extrinsics.vehicle_from_sensor();
         let b = r.extrinsics.vehicle_from_sensor();
         assert!(

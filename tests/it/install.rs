@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use gvf_safetyd::ort_lib::find_onnxruntime_library;
+use gvf_safetyd::find_onnxruntime_library;
 use gvf_tests::{record_sim_log, run_with_timeout, workspace_bin, workspace_root, Output, TempDir};
 
 /// The environment variables that would point the daemon at a data directory.
