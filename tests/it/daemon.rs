@@ -463,6 +463,26 @@ fn an_output_that_cannot_be_written_exits_3_and_a_bad_argument_exits_2() {
     assert!(!dir.join("never.lcmlog").exists());
 }
 
+#[test]
+fn gvf_tools_follows_the_daemons_exit_codes() {
+    let run = |args: &[&str]| {
+        let mut c = Command::new(workspace_bin("gvf-tools"));
+        c.args(args);
+        let out = run_with_timeout(c, Duration::from_secs(60));
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, stderr) = run(&["sim", "--scenario", "nosuch", "--out", "/tmp/never.lcmlog"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--scenario nosuch"), "{stderr}");
+    let (code, stderr) = run(&["sim", "--scenario", "emergency-stop"]);
+    assert_eq!(code, Some(2), "neither --out nor --closed-loop: {stderr}");
+    let (code, stderr) = run(&["sim", "--scenario", "emergency-stop", "--out", "/dev/full"]);
+    assert_eq!(code, Some(3), "a log that cannot be written: {stderr}");
+}
+
 /// `gvf-safetyd replay --in INPUT --out OUTPUT`: its exit code and stderr.
 fn replay_status(input: &Path, output: &Path, config: &Path) -> (Option<i32>, String) {
     let mut c = Command::new(daemon());

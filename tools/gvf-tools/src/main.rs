@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod eval;
+mod exit;
 mod experiments;
 mod sim;
 mod train;
@@ -29,25 +30,24 @@ enum Command {
     EvalPredictions(eval::EvalArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    match Command::parse() {
-        Command::Demo(a) => {
-            if let Err(e) = demo::run(&a) {
-                eprintln!("gvf-tools: error: {e:#}");
-                std::process::exit(demo::exit_code(&e));
-            }
-            Ok(())
-        }
+    let result = match Command::parse() {
+        Command::Demo(a) => demo::run(&a),
         Command::Sim(a) => sim::run(&a),
         Command::Experiments(a) => experiments::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Train(a) => train::run(&a),
         Command::EvalPredictions(a) => eval::run(&a),
+    };
+    if let Err(e) = result {
+        eprintln!("gvf-tools: error: {e:#}");
+        std::process::exit(exit::exit_code(&e));
     }
 }

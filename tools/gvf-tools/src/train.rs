@@ -1,9 +1,10 @@
 //! `gvf-tools train`: train one GVF (front safety, rear safety or speed) with TD(0) on the
 //! simulator (or offline on LCM logs), export `models/NAME.onnx` and its model card.
 
+use crate::exit::usage;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use gvf_core::cumulant::Cumulant;
 use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_core::PerceptionParams;
@@ -80,7 +81,7 @@ pub fn parse_cumulant(s: &str) -> Result<Cumulant> {
         "front" => Cumulant::Front,
         "rear" => Cumulant::Rear,
         "speed" => Cumulant::Speed,
-        _ => bail!("--cumulant must be front, rear or speed, got {s:?}"),
+        _ => usage!("--cumulant must be front, rear or speed, got {s:?}"),
     })
 }
 
@@ -145,7 +146,7 @@ fn log_vehicle(path: &Path) -> Result<(Rig, PerceptionParams)> {
         .with_context(|| format!("reading --config {}", path.display()))?;
     let config = Config::from_toml(&text, path)?;
     if let Err(gvf_safetyd::config::Invalid { field, reason }) = config.validate() {
-        bail!("{}: {field}: {reason}", path.display());
+        usage!("{}: {field}: {reason}", path.display());
     }
     let rig = Rig::new(
         config
@@ -190,10 +191,10 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         _ => "--max-action",
     };
     if let Err(e) = target.validate() {
-        bail!("{}: {}", flag(e.field, true), e.reason);
+        usage!("{}: {}", flag(e.field, true), e.reason);
     }
     if let Err(e) = behaviour.validate() {
-        bail!("{}: {}", flag(e.field, false), e.reason);
+        usage!("{}: {}", flag(e.field, false), e.reason);
     }
     let opts = RunOptions {
         cumulant,

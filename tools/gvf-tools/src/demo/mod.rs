@@ -73,10 +73,3 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
-
-/// The process exit code for a failed demo: the daemon's own (2 before the first tick, 1 while
-/// running) for its errors, 1 otherwise (a collision).
-pub fn exit_code(err: &anyhow::Error) -> i32 {
-    err.downcast_ref::<DaemonError>()
-        .map_or(1, DaemonError::exit_code)
-}

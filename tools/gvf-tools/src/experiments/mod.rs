@@ -14,12 +14,13 @@ mod record;
 mod report;
 mod trace;
 
+use crate::exit::usage;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use cases::{build_cases, CaseGroup};
@@ -80,7 +81,7 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
             .iter()
             .find(|id| !cases.iter().any(|c| &c.id == *id))
         {
-            bail!(
+            usage!(
                 "--case {unknown}: no such case{} (ids look like `emergency-stop`, \
                  `grid-130kmh-2mps2-slow`, `rear-approach-slow`, `random-drive`)",
                 if args.reduced {
@@ -98,7 +99,7 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
     let use_gvf = !args.no_gvf;
     let env = if use_gvf {
         if !args.models.join("front_safety.card.json").exists() {
-            bail!(
+            usage!(
                 "no GVF models in {} (front_safety.card.json missing); train them or pass --no-gvf",
                 args.models.display()
             );

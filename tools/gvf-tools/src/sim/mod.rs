@@ -5,7 +5,8 @@
 pub mod bus;
 mod plot;
 
-use anyhow::{bail, Context, Result};
+use crate::exit::usage;
+use anyhow::{Context, Result};
 use bus::{run_closed_loop, ClosedLoopOptions};
 use gvf_sim::drivers::DriverKind;
 use gvf_sim::record::{record_log, RecordOptions};
@@ -56,15 +57,17 @@ pub struct SimArgs {
 }
 
 fn spec_from(args: &SimArgs) -> Result<ScenarioSpec> {
-    let mut spec = ScenarioSpec::named(&args.scenario)?;
+    let mut spec = ScenarioSpec::named(&args.scenario)
+        .map_err(|e| crate::exit::Usage(format!("--scenario {}: {e}", args.scenario)))?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            bail!("--duration must be a positive number of seconds, got {d}");
+            usage!("--duration must be a positive number of seconds, got {d}");
         }
         spec.set("duration_s", &d.to_string())?;
     }
     for kv in &args.params {
-        spec.set_kv(kv).with_context(|| format!("--param {kv}"))?;
+        spec.set_kv(kv)
+            .map_err(|e| crate::exit::Usage(format!("--param {kv}: {e}")))?;
     }
     Ok(spec)
 }
@@ -79,8 +82,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
         .transpose()?;
     let mut samples: Vec<PlotSample> = Vec::new();
     match (&args.out, args.closed_loop) {
-        (Some(_), true) => bail!("--out and --closed-loop are exclusive"),
-        (None, false) => bail!("give --out FILE.lcmlog (open loop) or --closed-loop"),
+        (Some(_), true) => usage!("--out and --closed-loop are exclusive"),
+        (None, false) => usage!("give --out FILE.lcmlog (open loop) or --closed-loop"),
         (Some(out), false) => {
             let opts = RecordOptions {
                 lidar,
