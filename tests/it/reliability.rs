@@ -1037,6 +1037,33 @@ fn expect_run_exit_2(config: &Path, env: &[(&str, &str)], needles: &[&str]) {
 }
 
 #[test]
+fn sigterm_during_start_up_is_a_clean_stop() {
+    let dir = TempDir::new("rel-early-term");
+    let cards = model_cards(&dir.join("models"));
+    let config = write_config(&dir, "run.toml", &base_config(&dir, &cards));
+    // The first delay lands while ONNX Runtime and the models load (a few hundred ms).
+    for delay_ms in [40u64, 400] {
+        let mut c = Command::new(daemon_bin());
+        c.args(["run", "--config"])
+            .arg(&config)
+            .env("LCM_DEFAULT_URL", "memq://")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        let mut g = ChildGuard::spawn(c);
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        g.signal(libc::SIGTERM);
+        let st = g
+            .wait_timeout(Duration::from_secs(30))
+            .expect("the daemon stops");
+        assert_eq!(
+            st.code(),
+            Some(0),
+            "SIGTERM {delay_ms} ms after start: {st:?}"
+        );
+    }
+}
+
+#[test]
 fn startup_refusals_in_run_mode_exit_2_before_any_tick() {
     let dir = TempDir::new("rel-refusals");
     let models = dir.join("models");

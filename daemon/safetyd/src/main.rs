@@ -104,7 +104,7 @@ fn finish(config: &Config, telemetry: &Telemetry, r: &RunReport) -> Result<(), D
     Ok(())
 }
 
-fn run(cli: Cli) -> Result<(), DaemonError> {
+fn run(cli: Cli, stop: Arc<StopSignal>) -> Result<(), DaemonError> {
     match cli.command {
         Command::PrintConfig => {
             say(gvf_safetyd::config::print_config().trim_end());
@@ -116,7 +116,6 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             let env_url = std::env::var_os("LCM_DEFAULT_URL");
             let url = gvf_safetyd::bus::bus_url(env_url.as_deref(), &cfg.bus.default_url)?;
             check_bus_policy(&url, cfg)?;
-            let stop = install_stop_handler()?;
             let report = run_live(cfg, &url, p.models, stop, record.as_deref())?;
             finish(cfg, &report.telemetry, &report)
         }
@@ -143,7 +142,6 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             }
             let p = prepare(config.as_deref())?;
             let cfg = &p.config;
-            let stop = install_stop_handler()?;
             let opts = ReplayOptions {
                 input,
                 output,
@@ -157,6 +155,15 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
 }
 
 fn main() {
+    // Before anything else: a SIGINT/SIGTERM while the daemon starts (loading ONNX Runtime and
+    // the models takes a while) is a clean stop at the first tick, exit 0, not a kill.
+    let stop = match install_stop_handler() {
+        Ok(stop) => stop,
+        Err(e) => {
+            eprintln!("gvf-safetyd: error: {}", e.report());
+            exit_now(e.exit_code())
+        }
+    };
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -166,7 +173,7 @@ fn main() {
         )
         .init();
     let cli = Cli::parse();
-    let code = match run(cli) {
+    let code = match run(cli, stop) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("gvf-safetyd: error: {}", e.report());
