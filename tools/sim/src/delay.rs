@@ -39,7 +39,8 @@ impl DelayBuffer {
         }
     }
 
-    pub fn delay_steps(&self) -> usize {
+    /// The delay in pushes.
+    pub(crate) fn delay_steps(&self) -> usize {
         self.len
     }
 }

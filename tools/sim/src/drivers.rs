@@ -20,13 +20,18 @@ const STREAM_DRIVER: u64 = 3;
 /// The names accepted by `--driver`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DriverKind {
+    /// `acc-ca`: the ACC/CA baseline controller.
     AccCa,
+    /// `idm`: the Intelligent Driver Model on the true lead gap.
     Idm,
+    /// `target-policy`: the GVFs' target policy π.
     TargetPolicy,
+    /// `behaviour` (or `behavior`): the training behaviour policy μ.
     Behaviour,
 }
 
 impl DriverKind {
+    /// The driver with this `--driver` name.
     pub fn parse(s: &str) -> Result<DriverKind, SimError> {
         match s {
             "acc-ca" => Ok(DriverKind::AccCa),
@@ -37,6 +42,7 @@ impl DriverKind {
         }
     }
 
+    /// The driver's `--driver` name.
     pub fn name(self) -> &'static str {
         match self {
             DriverKind::AccCa => "acc-ca",
@@ -49,15 +55,16 @@ impl DriverKind {
 
 /// Something that chooses the ego's command each 20 Hz step from the world's state.
 pub trait EgoDriver {
+    /// The command for the next step, given the world as it is now.
     fn command(&mut self, world: &World) -> EgoCommand;
 }
 
 /// IDM on the true lead gap, expressed as a target speed for the speed-control layer.
 #[derive(Debug, Clone)]
 pub struct IdmDriver {
-    pub idm: IdmParams,
+    idm: IdmParams,
     /// Converts the IDM acceleration into a target-speed offset: target = v + a·lag.
-    pub lag_s: f64,
+    lag_s: f64,
 }
 
 impl EgoDriver for IdmDriver {
@@ -75,13 +82,13 @@ impl EgoDriver for IdmDriver {
 /// N(0, σ²), clamped to the action range.
 #[derive(Debug, Clone)]
 pub struct TargetPolicyDriver {
-    pub policy: TargetPolicy,
+    policy: TargetPolicy,
     current_mps: f32,
     rng: StdRng,
 }
 
 impl TargetPolicyDriver {
-    pub fn new(params: TargetPolicyParams, initial_mps: f64, seed: u64) -> Self {
+    fn new(params: TargetPolicyParams, initial_mps: f64, seed: u64) -> Self {
         TargetPolicyDriver {
             policy: TargetPolicy::new(params),
             current_mps: initial_mps as f32,
@@ -101,12 +108,12 @@ impl EgoDriver for TargetPolicyDriver {
 /// occasional uniform resets.
 #[derive(Debug, Clone)]
 pub struct BehaviourDriver {
-    pub policy: BehaviourPolicy,
+    policy: BehaviourPolicy,
     rng: StdRng,
 }
 
 impl BehaviourDriver {
-    pub fn new(params: BehaviourPolicyParams, initial_mps: f64, seed: u64) -> Self {
+    fn new(params: BehaviourPolicyParams, initial_mps: f64, seed: u64) -> Self {
         BehaviourDriver {
             policy: BehaviourPolicy::new(params, initial_mps as f32),
             rng: StdRng::seed_from_u64(seed),
@@ -124,9 +131,11 @@ impl EgoDriver for BehaviourDriver {
 /// acceleration command becomes a target speed for the speed-control layer (v + a·lag).
 #[derive(Debug, Clone)]
 pub struct AccCaDriver {
-    pub controller: AccCa,
-    pub set_speed_mps: f64,
-    pub lag_s: f64,
+    controller: AccCa,
+    /// Cruise speed the controller holds on a free road (m/s).
+    set_speed_mps: f64,
+    /// Ego speed-control lag that converts the acceleration into a target speed (s).
+    lag_s: f64,
     prev_action_mps: f64,
 }
 
@@ -155,9 +164,13 @@ impl EgoDriver for AccCaDriver {
 /// One of the built-in drivers.
 #[derive(Debug, Clone)]
 pub enum Driver {
+    /// `acc-ca`.
     AccCa(AccCaDriver),
+    /// `idm`.
     Idm(IdmDriver),
+    /// `target-policy`.
     TargetPolicy(TargetPolicyDriver),
+    /// `behaviour`.
     Behaviour(BehaviourDriver),
 }
 

@@ -8,7 +8,12 @@ pub enum EgoCommand {
     /// Track this speed (m/s); negative values are treated as 0.
     TargetSpeed(f64),
     /// Direct pedal positions, each clamped to [0, 1]; brake wins over throttle.
-    ThrottleBrake { throttle: f64, brake: f64 },
+    ThrottleBrake {
+        /// Throttle pedal position (0 = released, 1 = full acceleration).
+        throttle: f64,
+        /// Brake pedal position (0 = released, 1 = full deceleration).
+        brake: f64,
+    },
 }
 
 impl EgoCommand {
@@ -38,6 +43,7 @@ pub const STANDSTILL_DECEL_MPS2: f64 = 0.5;
 pub struct EgoParams {
     /// Time constant of the first-order lag from speed error to demanded acceleration.
     pub lag_tau_s: f64,
+    /// The largest acceleration the layer demands (m/s², also full throttle).
     pub max_accel_mps2: f64,
     /// Positive number: the largest deceleration the brakes deliver.
     pub max_decel_mps2: f64,
@@ -67,7 +73,7 @@ impl Default for EgoParams {
 
 /// State of the ego vehicle; position is its rear-axle position along the lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EgoVehicle {
+pub(crate) struct EgoVehicle {
     pub params: EgoParams,
     pub position_m: f64,
     pub speed_mps: f64,

@@ -12,8 +12,11 @@ pub enum SimError {
     /// `ScenarioParams::set` got a value it cannot parse or that is out of range.
     #[error("bad value '{value}' for scenario parameter '{key}': {reason}")]
     BadParam {
+        /// The parameter key.
         key: String,
+        /// The value as given.
         value: String,
+        /// Why the value was rejected.
         reason: String,
     },
     /// A `key=value` string without '='.

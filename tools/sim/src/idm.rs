@@ -4,9 +4,13 @@
 /// One driver's IDM parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdmParams {
+    /// Desired speed v0 on a free road (m/s).
     pub desired_speed_mps: f64,
+    /// Desired time headway T to the leader (s).
     pub time_headway_s: f64,
+    /// Minimum bumper-to-bumper gap s0 at standstill (m).
     pub min_gap_m: f64,
+    /// Maximum acceleration a (m/s²).
     pub max_accel_mps2: f64,
     /// Comfortable deceleration b (positive).
     pub comfort_decel_mps2: f64,

@@ -19,6 +19,7 @@ use std::io::Write;
 pub struct RecordOptions {
     /// Roof LIDAR resolution (beams, columns); `None` = radars only.
     pub lidar: Option<(usize, usize)>,
+    /// The built-in driver that steers the ego.
     pub driver: DriverKind,
 }
 
@@ -34,11 +35,17 @@ impl Default for RecordOptions {
 /// What a recording produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RecordSummary {
+    /// 20 Hz steps simulated (the recorded states are one more: the initial one).
     pub steps: u64,
+    /// Log events written (sensor clouds, ego states and truths).
     pub events: u64,
+    /// Sensor points written, over all clouds.
     pub points: u64,
+    /// Encoded message bytes written (event payloads, without the log's framing).
     pub bytes: u64,
+    /// Simulation time at the end of the recording (s).
     pub sim_time_s: f64,
+    /// The ego's collision, if the episode ended in one.
     pub collision: Option<CollisionKind>,
 }
 

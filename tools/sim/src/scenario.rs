@@ -26,6 +26,7 @@ pub enum ScenarioKind {
 }
 
 impl ScenarioKind {
+    /// Every scenario, in the order the CLI lists them.
     pub const ALL: [ScenarioKind; 5] = [
         ScenarioKind::EmergencyStop,
         ScenarioKind::FollowAndStop,
@@ -34,6 +35,7 @@ impl ScenarioKind {
         ScenarioKind::Random,
     ];
 
+    /// The scenario's CLI name (`emergency-stop`, `follow-and-stop`, ...).
     pub fn name(self) -> &'static str {
         match self {
             ScenarioKind::EmergencyStop => "emergency-stop",
@@ -44,6 +46,7 @@ impl ScenarioKind {
         }
     }
 
+    /// The scenario with this CLI name.
     pub fn parse(name: &str) -> Result<ScenarioKind, SimError> {
         ScenarioKind::ALL
             .into_iter()
@@ -55,36 +58,51 @@ impl ScenarioKind {
 /// All scenario parameters. Defaults depend on the scenario; any can be overridden by key.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioParams {
+    /// Episode length (s); the world is done after it.
     pub duration_s: f64,
     /// No other vehicles at all (the speed GVF trains with none).
     pub no_traffic: bool,
+    /// Ego speed at the start (m/s).
     pub ego_speed_mps: f64,
     /// Cruise speed of the built-in ego drivers and the initial target speed.
     pub ego_target_mps: f64,
+    /// The ego speed-control layer's acceleration limit (m/s²).
     pub ego_max_accel_mps2: f64,
+    /// The ego's largest braking deceleration (m/s², positive).
     pub ego_max_decel_mps2: f64,
+    /// The ego's jerk limit (m/s³).
     pub ego_max_jerk_mps3: f64,
+    /// Time constant of the ego speed-control layer's first-order lag (s).
     pub ego_lag_tau_s: f64,
+    /// Whether there is a lead vehicle ahead of the ego in its lane.
     pub lead_present: bool,
     /// The lead never moves (a stopped vehicle).
     pub lead_parked: bool,
+    /// Lead speed at the start and its IDM desired speed (m/s).
     pub lead_speed_mps: f64,
     /// Lead rear bumper to ego front bumper at the start.
     pub lead_gap_m: f64,
+    /// Deceleration of the lead's hard brakes (m/s², positive).
     pub lead_decel_mps2: f64,
     /// When the lead's (first) hard brake starts; negative = never.
     pub lead_brake_time_s: f64,
+    /// How long the lead stands after each hard brake to a stop (s).
     pub lead_hold_s: f64,
     /// Stop-and-go: the lead brakes every period; ≤ 0 = only once.
     pub stop_go_period_s: f64,
     /// Vehicles ahead of the lead (each followed by the next).
     pub extra_ahead: u32,
+    /// Bumper-to-bumper gap between consecutive vehicles ahead of the lead at the start (m).
     pub traffic_gap_m: f64,
+    /// Whether there is a vehicle behind the ego in its lane.
     pub rear_present: bool,
+    /// Rear vehicle speed at the start (m/s).
     pub rear_speed_mps: f64,
+    /// The rear driver's IDM desired speed (m/s).
     pub rear_desired_speed_mps: f64,
     /// Ego rear bumper to rear vehicle front bumper at the start.
     pub rear_gap_m: f64,
+    /// Character of the rear vehicle's driver.
     pub rear_driver: DriverType,
     /// Random events per vehicle per minute (hard brakes, slowdowns, accelerations, lapses).
     pub random_events_per_min: f64,
@@ -336,11 +354,13 @@ impl ScenarioParams {
 /// A scenario by name plus the parameter overrides to apply on top of its defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioSpec {
+    /// The scenario asked for (may be `Random`).
     pub kind: ScenarioKind,
     overrides: Vec<(String, String)>,
 }
 
 impl ScenarioSpec {
+    /// A scenario with no overrides.
     pub fn new(kind: ScenarioKind) -> ScenarioSpec {
         ScenarioSpec {
             kind,
@@ -348,6 +368,7 @@ impl ScenarioSpec {
         }
     }
 
+    /// A scenario by its CLI name, with no overrides.
     pub fn named(name: &str) -> Result<ScenarioSpec, SimError> {
         Ok(ScenarioSpec::new(ScenarioKind::parse(name)?))
     }
@@ -373,6 +394,7 @@ impl ScenarioSpec {
         Ok(self)
     }
 
+    /// The overrides as (key, value) pairs, in the order they were set.
     pub fn overrides(&self) -> &[(String, String)] {
         &self.overrides
     }

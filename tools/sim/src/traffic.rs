@@ -22,6 +22,7 @@ pub enum DriverType {
 }
 
 impl DriverType {
+    /// The driver type with this name (`attentive`, `slow`, `tailgating`, `inattentive`).
     pub fn parse(s: &str) -> Option<DriverType> {
         match s {
             "attentive" => Some(DriverType::Attentive),
@@ -32,6 +33,7 @@ impl DriverType {
         }
     }
 
+    /// The name `parse` accepts for this driver type.
     pub fn name(self) -> &'static str {
         match self {
             DriverType::Attentive => "attentive",
@@ -70,17 +72,32 @@ impl DriverType {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum VehicleEvent {
     /// Brake at this deceleration to a stop, stand `hold_s`, then resume car-following.
-    HardBrakeToStop { decel_mps2: f64, hold_s: f64 },
+    HardBrakeToStop {
+        /// Braking deceleration (m/s², positive).
+        decel_mps2: f64,
+        /// How long the vehicle stands after it has stopped (s).
+        hold_s: f64,
+    },
     /// Change the desired speed to `speed_mps` for `duration_s` (a slowdown or an acceleration).
-    DesiredSpeed { speed_mps: f64, duration_s: f64 },
+    DesiredSpeed {
+        /// The temporary IDM desired speed (m/s).
+        speed_mps: f64,
+        /// How long the desired speed stays changed (s).
+        duration_s: f64,
+    },
     /// Perception frozen for `duration_s` (the driver looks away).
-    AttentionLapse { duration_s: f64 },
+    AttentionLapse {
+        /// How long the driver's perception stays frozen (s).
+        duration_s: f64,
+    },
 }
 
 /// A time-stamped event for one vehicle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScheduledEvent {
+    /// Simulation time at which the event starts (µs since the start of the episode).
     pub at_us: i64,
+    /// The event.
     pub event: VehicleEvent,
 }
 
@@ -110,14 +127,23 @@ enum Mode {
 /// One non-ego vehicle. `position_m` is its rear-axle position along its lane.
 #[derive(Debug, Clone)]
 pub struct Vehicle {
+    /// The simulator's id of the vehicle (1-based, stable for the episode).
     pub id: u32,
+    /// Lane index: 0 is the ego lane, 1 the lane to its left.
     pub lane: u8,
+    /// Body geometry in the vehicle's own frame (origin below the rear axle).
     pub geometry: VehicleGeometry,
+    /// Rear-axle position along its lane (m), in the same coordinate as the ego's position.
     pub position_m: f64,
+    /// Longitudinal speed (m/s, never negative).
     pub speed_mps: f64,
+    /// Longitudinal acceleration of the last sub-step (m/s²).
     pub accel_mps2: f64,
+    /// The driver character its parameters were sampled for.
     pub driver_type: DriverType,
+    /// The driver's current IDM parameters (events change the desired speed for a while).
     pub idm: IdmParams,
+    /// How long ago the perception it acts on was taken (s).
     pub reaction_delay_s: f64,
     base_desired_speed_mps: f64,
     desired_until_us: Option<i64>,
@@ -183,16 +209,14 @@ impl Vehicle {
         self.last_attended = now;
     }
 
-    pub fn front_bumper_m(&self) -> f64 {
+    /// Front bumper position along its lane (m).
+    pub(crate) fn front_bumper_m(&self) -> f64 {
         self.position_m + front_x_m(&self.geometry)
     }
 
-    pub fn rear_bumper_m(&self) -> f64 {
+    /// Rear bumper position along its lane (m).
+    pub(crate) fn rear_bumper_m(&self) -> f64 {
         self.position_m + rear_x_m(&self.geometry)
-    }
-
-    pub fn is_braking_event(&self) -> bool {
-        matches!(self.mode, Mode::Braking { .. } | Mode::Holding { .. })
     }
 
     fn start_event(&mut self, ev: VehicleEvent, now_us: i64) {

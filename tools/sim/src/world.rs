@@ -15,18 +15,23 @@ use rand::{Rng, SeedableRng};
 
 /// Output step (20 Hz).
 pub const STEP_US: i64 = 50_000;
-pub const STEP_S: f64 = 0.05;
+/// Output step in seconds (the same 50 ms as [`STEP_US`]).
+pub(crate) const STEP_S: f64 = 0.05;
 /// Physics sub-steps per output step (100 Hz).
 pub const SUBSTEPS: i64 = 5;
-pub const SUBSTEP_S: f64 = STEP_S / SUBSTEPS as f64;
-pub const SUBSTEP_US: i64 = STEP_US / SUBSTEPS;
+/// Physics sub-step in seconds (10 ms).
+const SUBSTEP_S: f64 = STEP_S / SUBSTEPS as f64;
+/// Physics sub-step in microseconds (10 ms).
+const SUBSTEP_US: i64 = STEP_US / SUBSTEPS;
 /// Lateral distance between lane centres; lane 0 is the ego lane, lane 1 is to its left.
 pub const LANE_WIDTH_M: f64 = 3.5;
 
 /// Which end of the ego was hit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CollisionKind {
+    /// The ego's front bumper reached the rear bumper of the vehicle ahead in its lane.
     Front,
+    /// The front bumper of the vehicle behind in the ego lane reached the ego's rear bumper.
     Rear,
 }
 
@@ -43,6 +48,7 @@ impl CollisionKind {
 /// Outcome of one 20 Hz step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct StepResult {
+    /// The ego's collision, if one has happened in this or an earlier step (it ends the episode).
     pub collision: Option<CollisionKind>,
     /// Collision or the scenario's duration reached; further steps do nothing.
     pub done: bool,
@@ -51,33 +57,50 @@ pub struct StepResult {
 /// The ego's state as its own speed-control layer reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EgoState {
+    /// Rear-axle position along the lane (m), 0 at the start of the episode.
     pub position_m: f64,
+    /// Longitudinal speed (m/s, never negative).
     pub speed_mps: f64,
+    /// Longitudinal acceleration (m/s², negative when braking).
     pub accel_mps2: f64,
+    /// The target speed the speed controller tracks now (m/s); in throttle/brake mode, the
+    /// current speed.
     pub applied_target_speed_mps: f64,
+    /// Throttle pedal position in [0, 1] (commanded, or the equivalent under target-speed control).
     pub throttle: f64,
+    /// Brake pedal position in [0, 1] (commanded, or the equivalent under target-speed control).
     pub brake: f64,
 }
 
 /// Ground truth about one other vehicle relative to the ego.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OtherTruth {
+    /// The simulator's id of the vehicle (1-based, stable for the episode).
     pub vehicle_id: u32,
     /// Bumper to bumper (lead: its rear to ego front; rear: ego rear to its front).
     pub gap_m: f64,
+    /// Its longitudinal speed over ground (m/s).
     pub speed_mps: f64,
+    /// Its longitudinal acceleration (m/s²).
     pub accel_mps2: f64,
 }
 
 /// Ground truth of the world at the current time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Truth {
+    /// Simulation time since the start of the episode (µs).
     pub time_us: i64,
+    /// Ego rear-axle position along the lane (m).
     pub ego_position_m: f64,
+    /// Ego longitudinal speed (m/s).
     pub ego_speed_mps: f64,
+    /// Ego longitudinal acceleration (m/s²).
     pub ego_accel_mps2: f64,
+    /// The nearest vehicle ahead in the ego lane, if any.
     pub lead: Option<OtherTruth>,
+    /// The nearest vehicle behind in the ego lane, if any.
     pub rear: Option<OtherTruth>,
+    /// The ego's collision, if one has happened.
     pub collision: Option<CollisionKind>,
 }
 
@@ -298,6 +321,7 @@ impl World {
         None
     }
 
+    /// Whether the episode is over: the ego collided or the scenario's duration is reached.
     pub fn is_done(&self) -> bool {
         self.collision.is_some() || self.time_us >= self.duration_us
     }
@@ -307,6 +331,7 @@ impl World {
         self.time_us
     }
 
+    /// The scenario's duration (µs); the episode ends at this time if there is no collision.
     pub fn duration_us(&self) -> i64 {
         self.duration_us
     }
@@ -321,18 +346,23 @@ impl World {
         self.base
     }
 
+    /// The resolved parameters this episode plays (defaults, randomisation and overrides applied).
     pub fn params(&self) -> &ScenarioParams {
         &self.params
     }
 
+    /// The episode seed the world was built with.
     pub fn seed(&self) -> u64 {
         self.seed
     }
 
+    /// The ego car's body geometry (vehicle frame).
     pub fn ego_geometry(&self) -> &VehicleGeometry {
         &self.ego_geometry
     }
 
+    /// The command of the last step; before the first, a target speed of the scenario's
+    /// cruise target capped at the starting speed.
     pub fn last_command(&self) -> EgoCommand {
         self.last_command
     }
@@ -342,6 +372,7 @@ impl World {
         &self.vehicles
     }
 
+    /// The ego's current state from its speed-control layer.
     pub fn ego(&self) -> EgoState {
         EgoState {
             position_m: self.ego.position_m,
@@ -353,6 +384,7 @@ impl World {
         }
     }
 
+    /// Ground truth now: the ego, the nearest vehicles ahead and behind in its lane, any collision.
     pub fn truth(&self) -> Truth {
         let front = self.ego.position_m + front_x_m(&self.ego_geometry);
         let rear = self.ego.position_m + rear_x_m(&self.ego_geometry);

@@ -14,13 +14,19 @@ use std::f32::consts::{PI, TAU};
 /// LIDAR model parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LidarParams {
+    /// Number of beams (rays per column, stacked in elevation).
     pub beams: usize,
+    /// Number of columns per revolution (rays per beam, evenly spaced in azimuth over 360°).
     pub columns: usize,
     /// Elevation of the lowest and highest beam (evenly spaced in between).
     pub elevation_min_deg: f32,
+    /// Elevation of the highest beam above the sensor's x-y plane (degrees).
     pub elevation_max_deg: f32,
+    /// Hits further than this are dropped (m).
     pub max_range_m: f32,
+    /// Hits closer than this are dropped (m).
     pub min_range_m: f32,
+    /// Standard deviation of the Gaussian range noise (m).
     pub range_sigma_m: f32,
     /// Probability that a return is lost.
     pub dropout_prob: f32,
@@ -43,8 +49,8 @@ impl Default for LidarParams {
 
 /// A mounted LIDAR with precomputed rays and its own noise stream.
 #[derive(Debug, Clone)]
-pub struct LidarModel {
-    pub params: LidarParams,
+pub(crate) struct LidarModel {
+    params: LidarParams,
     /// Sensor origin in the vehicle frame.
     origin_v: [f32; 3],
     /// Ray directions in the sensor frame (output) and vehicle frame (casting), column-major:

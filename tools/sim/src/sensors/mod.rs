@@ -4,13 +4,14 @@ pub mod cloud;
 pub mod lidar;
 pub mod radar;
 pub mod rig;
-pub mod scene;
+pub(crate) mod scene;
 
 pub use cloud::{Cloud, SensorCloud, SensorFrame};
-pub use lidar::{LidarModel, LidarParams};
-pub use radar::{RadarModel, RadarParams};
+pub(crate) use lidar::LidarModel;
+pub use lidar::LidarParams;
+pub(crate) use radar::RadarModel;
+pub use radar::RadarParams;
 pub use rig::{
     default_rig, default_rig_with_lidar, lidar_roof, parse_lidar_resolution, SensorModelSpec,
     SensorSpec,
 };
-pub use scene::{Scene, SceneBox};

@@ -17,10 +17,15 @@ pub struct RadarParams {
     pub fov_deg: f32,
     /// Full vertical field of view.
     pub vfov_deg: f32,
+    /// Points further than this are not reported (m).
     pub max_range_m: f32,
+    /// Points closer than this are not reported (m).
     pub min_range_m: f32,
+    /// Standard deviation of the Gaussian range noise (m).
     pub range_sigma_m: f32,
+    /// Standard deviation of the Gaussian azimuth noise (degrees).
     pub azimuth_sigma_deg: f32,
+    /// Standard deviation of the Gaussian radial-velocity noise (m/s).
     pub doppler_sigma_mps: f32,
     /// Probability that a target in view yields no detection at all in a scan (1 − the
     /// radar's per-target detection probability).
@@ -37,12 +42,14 @@ pub struct RadarParams {
     pub ghost_prob: f64,
     /// Points per vehicle face at 10 m (fewer further away, at least 1).
     pub points_at_10m: u32,
+    /// Upper bound on the points per vehicle face, however close it is.
     pub max_points_per_target: u32,
     /// Mean RCS reported as intensity (dBsm).
     pub rcs_dbsm: f32,
     /// Height band on the vehicle face that reflects (m above ground): bumper to beltline,
     /// where a car's strong radar returns come from.
     pub face_z_min_m: f32,
+    /// Top of the reflecting band on the vehicle face (m above ground).
     pub face_z_max_m: f32,
 }
 
@@ -72,8 +79,8 @@ impl Default for RadarParams {
 
 /// A mounted radar with its own noise stream.
 #[derive(Debug, Clone)]
-pub struct RadarModel {
-    pub params: RadarParams,
+pub(crate) struct RadarModel {
+    params: RadarParams,
     sensor_from_vehicle: Isometry3<f32>,
     origin_v: Point3<f32>,
     rng: StdRng,

@@ -11,19 +11,25 @@ use std::f32::consts::PI;
 /// The model behind a sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SensorModelSpec {
+    /// An automotive radar with these parameters.
     Radar(RadarParams),
+    /// A spinning LIDAR with these parameters.
     Lidar(LidarParams),
 }
 
 /// One mounted sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensorSpec {
+    /// Sensor id, as the daemon's configuration and the `point_cloud_t` messages name it.
     pub id: String,
+    /// Pose of the sensor frame in the ego vehicle frame.
     pub extrinsics: Extrinsics,
+    /// The sensor model and its parameters.
     pub model: SensorModelSpec,
 }
 
 impl SensorSpec {
+    /// Radar or LIDAR, from the model.
     pub fn kind(&self) -> SensorKind {
         match self.model {
             SensorModelSpec::Radar(_) => SensorKind::Radar,
@@ -40,9 +46,10 @@ pub const RADAR_REAR_ID: &str = "radar_rear";
 pub const LIDAR_ROOF_ID: &str = "lidar_roof";
 /// Radar mounting height above the ground.
 pub const RADAR_HEIGHT_M: f32 = 0.5;
-/// Roof LIDAR position (x forward of the rear axle, z above the ground).
-pub const LIDAR_X_M: f32 = 1.4;
-pub const LIDAR_Z_M: f32 = 1.95;
+/// Roof LIDAR position forward of the rear axle (vehicle frame x).
+const LIDAR_X_M: f32 = 1.4;
+/// Roof LIDAR height above the ground (vehicle frame z).
+const LIDAR_Z_M: f32 = 1.95;
 
 /// The default rig on the default ego car (`geometry::EGO_GEOMETRY`): front radar at the
 /// front bumper ("radar_front"), rear radar at the rear bumper yawed π ("radar_rear").

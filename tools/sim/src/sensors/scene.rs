@@ -4,7 +4,9 @@
 /// One vehicle body in the ego vehicle frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneBox {
+    /// Minimum corner (x, y, z in m, ego vehicle frame).
     pub min: [f32; 3],
+    /// Maximum corner (x, y, z in m, ego vehicle frame).
     pub max: [f32; 3],
     /// Velocity relative to the ego along the ego's x axis (m/s).
     pub rel_velocity_x_mps: f32,
@@ -41,7 +43,9 @@ impl SceneBox {
 /// All boxes plus the ego's speed (for stationary clutter doppler).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Scene {
+    /// Every vehicle body, the ego's first.
     pub boxes: Vec<SceneBox>,
+    /// The ego's speed (m/s).
     pub ego_speed_mps: f32,
 }
 
