@@ -200,6 +200,7 @@ pub struct PythonPeer {
 }
 
 impl PythonPeer {
+    /// Generates the Python LCM bindings with lcm-gen into a fresh temporary directory.
     pub fn new() -> Self {
         let dir = TempDir::new("lcmgen-py");
         let pythonpath = lcm_gen_python(&dir.join("py"));
@@ -321,8 +322,11 @@ pub fn in_netns_with_url(module_path: &str, test_fn: &str, url: Option<&str>, bo
 
 /// Output of a finished command.
 pub struct Output {
+    /// How the command exited.
     pub status: ExitStatus,
+    /// Everything it wrote to stdout.
     pub stdout: Vec<u8>,
+    /// Everything it wrote to stderr.
     pub stderr: Vec<u8>,
 }
 
@@ -349,7 +353,9 @@ pub fn run_with_timeout(mut cmd: Command, timeout: Duration) -> Output {
 /// A child process in its own process group, killed (whole group, SIGKILL) and reaped on
 /// drop unless it has already exited.
 pub struct ChildGuard {
+    /// The running child.
     pub child: Child,
+    /// The program it runs, for messages.
     pub name: String,
     exited: Option<ExitStatus>,
 }
@@ -370,6 +376,7 @@ impl ChildGuard {
         }
     }
 
+    /// The child's process id (also its process group id).
     pub fn pid(&self) -> i32 {
         self.child.id() as i32
     }
@@ -493,6 +500,7 @@ pub fn poll_until(timeout: Duration, every: Duration, mut cond: impl FnMut() -> 
 pub struct TempDir(PathBuf);
 
 impl TempDir {
+    /// Creates a fresh directory `gvf-{tag}-…` under the system temporary directory.
     pub fn new(tag: &str) -> Self {
         static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -505,10 +513,12 @@ impl TempDir {
         TempDir(p)
     }
 
+    /// The directory.
     pub fn path(&self) -> &Path {
         &self.0
     }
 
+    /// `p` inside the directory.
     pub fn join(&self, p: impl AsRef<Path>) -> PathBuf {
         self.0.join(p)
     }
@@ -554,6 +564,7 @@ pub struct Bus {
     /// Where the handlers put what they receive; moved to [`Bus::inbox`] after each handling.
     received_tx: mpsc::Sender<(String, Vec<u8>)>,
     received_rx: mpsc::Receiver<(String, Vec<u8>)>,
+    /// Messages received and not yet taken by the test, as (subscribed channel, payload).
     pub inbox: Inbox,
 }
 
@@ -591,10 +602,12 @@ impl Bus {
             .expect("lcm subscribe");
     }
 
+    /// Publishes raw bytes on `channel`; panics if LCM fails.
     pub fn publish(&mut self, channel: &str, data: &[u8]) {
         self.lcm.publish(channel, data).expect("lcm publish");
     }
 
+    /// Publishes an encoded LCM message on `channel`; panics if LCM fails.
     pub fn publish_message<M: msg_types::LcmMessage>(&mut self, channel: &str, msg: &M) {
         self.lcm.publish_message(channel, msg).expect("lcm publish");
     }

@@ -25,9 +25,13 @@ use super::predictor::Predictor;
 /// LQ weights of one mode: Q = diag(q_gap, q_rel_speed, q_accel), R = r.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LqWeights {
+    /// Q weight on the squared clearance error e_c (m).
     pub q_gap: f64,
+    /// Q weight on the squared relative speed v_rel (m/s).
     pub q_rel_speed: f64,
+    /// Q weight on the squared ego acceleration a_s (m/s²).
     pub q_accel: f64,
+    /// R weight on the squared acceleration command u (m/s²).
     pub r: f64,
 }
 

@@ -60,9 +60,17 @@ pub enum Command {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ActionSpace {
     /// Pedal action in [min, max] (normally [-1, 1]).
-    Pedal { min: f64, max: f64 },
+    Pedal {
+        /// Lowest pedal value (full brake at -1).
+        min: f64,
+        /// Highest pedal value (full throttle at 1).
+        max: f64,
+    },
     /// Target-speed action in [0, max_mps] m/s.
-    TargetSpeed { max_mps: f64 },
+    TargetSpeed {
+        /// Highest target speed (m/s).
+        max_mps: f64,
+    },
 }
 
 impl ActionSpace {

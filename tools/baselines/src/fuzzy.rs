@@ -79,8 +79,11 @@ impl FuzzyParams {
 /// Memberships of one candidate (kept for plots and tests).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Memberships {
+    /// Front safe, from the front-safety prediction.
     pub safe: f64,
+    /// Close to the set speed, from the speed prediction.
     pub speed: f64,
+    /// Comfortable: how close the action is to a released pedal, or to the current speed.
     pub comfort: f64,
     /// Rear safe (1 when the rear is left out).
     pub rear: f64,

@@ -26,13 +26,21 @@ pub struct MpcParams {
     /// Discrete actions: absolute pedal values, or offsets in m/s from the
     /// current speed for a target-speed action space.
     pub actions: Vec<f64>,
+    /// Units and bounds of the action.
     pub space: ActionSpace,
+    /// Time gap τ of the front safety zone h_f = d_min + τ·v, s.
     pub time_gap_s: f64,
+    /// Stand-still distance d_min of the front safety zone, m.
     pub d_min_m: f64,
+    /// Weight of the squared front-zone intrusion `(max(0, h_f − gap)/h_f)²`.
     pub w_zone: f64,
+    /// Cost added for each model step with gap ≤ 0.
     pub w_collision: f64,
+    /// Weight of the squared relative speed error `((v_set − v)/v_set)²`.
     pub w_speed: f64,
+    /// Weight of the squared normalised action `u_n²`.
     pub w_action: f64,
+    /// Weight of the squared change of the normalised action `(Δu_n)²`.
     pub w_change: f64,
     /// Range assumed when no lead is tracked, m.
     pub free_gap_m: f64,

@@ -16,20 +16,28 @@ pub const FEATURES: usize = 6;
 /// The state the model propagates.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelState {
+    /// Clearance from the ego's front bumper to the lead's rear, m.
     pub gap_m: f64,
+    /// Ego speed over ground, m/s.
     pub ego_speed_mps: f64,
+    /// Ego longitudinal acceleration, m/s².
     pub ego_accel_mps2: f64,
+    /// Lead speed over ground (held constant by the model), m/s.
     pub lead_speed_mps: f64,
 }
 
 /// One observed transition (ego only) for fitting.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {
+    /// Ego speed at the start of the step, m/s.
     pub speed_mps: f64,
+    /// Ego acceleration at the start of the step, m/s².
     pub accel_mps2: f64,
     /// Action held during the step.
     pub action: f64,
+    /// Ego speed one model step later, m/s.
     pub next_speed_mps: f64,
+    /// Ego acceleration one model step later, m/s².
     pub next_accel_mps2: f64,
 }
 

@@ -55,24 +55,34 @@ static RUST_ALLOCS: AtomicU64 = AtomicU64::new(0);
 /// to `System` (which calls the interposed `malloc` family below).
 struct RustCounting;
 
-// SAFETY: forwards every call unchanged to `System`.
+// SAFETY: forwards every call unchanged to `System`, which upholds the `GlobalAlloc`
+// contract; the counting in `note_rust_alloc` neither allocates nor unwinds (an atomic add and
+// a read of a const-initialised thread-local `Cell<bool>`, which has no destructor).
 unsafe impl GlobalAlloc for RustCounting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         note_rust_alloc();
+        // SAFETY: the caller upholds `alloc`'s contract for `layout` (non-zero size), which is
+        // exactly what `System.alloc` requires.
         unsafe { System.alloc(layout) }
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         note_rust_alloc();
+        // SAFETY: as for `alloc`: the caller's `layout` meets `System.alloc_zeroed`'s contract.
         unsafe { System.alloc_zeroed(layout) }
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         note_rust_alloc();
+        // SAFETY: `ptr` was allocated by this allocator with `layout`, i.e. by `System` (every
+        // allocation is forwarded there), and the caller guarantees `new_size` is valid for
+        // `layout`'s alignment, as `System.realloc` requires.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` was allocated by this allocator with `layout`, i.e. by `System`, as
+        // `System.dealloc` requires.
         unsafe { System.dealloc(ptr, layout) }
     }
 }
@@ -106,6 +116,8 @@ fn note_alloc(size: usize) {
 #[no_mangle]
 pub unsafe extern "C" fn malloc(size: usize) -> *mut c_void {
     note_alloc(size);
+    // SAFETY: glibc's `__libc_malloc` accepts any size; `note_alloc` does not allocate, so
+    // this does not recurse.
     unsafe { __libc_malloc(size) }
 }
 
@@ -116,6 +128,7 @@ pub unsafe extern "C" fn malloc(size: usize) -> *mut c_void {
 #[no_mangle]
 pub unsafe extern "C" fn calloc(n: usize, size: usize) -> *mut c_void {
     note_alloc(n.saturating_mul(size));
+    // SAFETY: glibc's `__libc_calloc` accepts any (n, size) and checks the product for overflow.
     unsafe { __libc_calloc(n, size) }
 }
 
@@ -126,6 +139,8 @@ pub unsafe extern "C" fn calloc(n: usize, size: usize) -> *mut c_void {
 #[no_mangle]
 pub unsafe extern "C" fn realloc(p: *mut c_void, size: usize) -> *mut c_void {
     note_alloc(size);
+    // SAFETY: the caller passes null or a live pointer from this `malloc` family, all of which
+    // forward to glibc's allocator, so `__libc_realloc` owns it.
     unsafe { __libc_realloc(p, size) }
 }
 
@@ -138,6 +153,8 @@ pub unsafe extern "C" fn free(p: *mut c_void) {
     if !p.is_null() && COUNTING.with(Cell::get) {
         FREES.fetch_add(1, Ordering::Relaxed);
     }
+    // SAFETY: the caller passes null or a live pointer from this `malloc` family, all of which
+    // forward to glibc's allocator, so `__libc_free` owns it.
     unsafe { __libc_free(p) }
 }
 
@@ -148,6 +165,7 @@ pub unsafe extern "C" fn free(p: *mut c_void) {
 #[no_mangle]
 pub unsafe extern "C" fn memalign(align: usize, size: usize) -> *mut c_void {
     note_alloc(size);
+    // SAFETY: the same call with the same arguments; glibc validates `align` itself.
     unsafe { __libc_memalign(align, size) }
 }
 
@@ -158,6 +176,7 @@ pub unsafe extern "C" fn memalign(align: usize, size: usize) -> *mut c_void {
 #[no_mangle]
 pub unsafe extern "C" fn aligned_alloc(align: usize, size: usize) -> *mut c_void {
     note_alloc(size);
+    // SAFETY: glibc implements `aligned_alloc` as `memalign`; it validates `align` itself.
     unsafe { __libc_memalign(align, size) }
 }
 
@@ -171,10 +190,13 @@ pub unsafe extern "C" fn posix_memalign(out: *mut *mut c_void, align: usize, siz
         return libc::EINVAL;
     }
     note_alloc(size);
+    // SAFETY: `align` is a power of two and a multiple of the pointer size (checked above),
+    // which `__libc_memalign` accepts for any size.
     let p = unsafe { __libc_memalign(align, size) };
     if p.is_null() {
         return libc::ENOMEM;
     }
+    // SAFETY: `posix_memalign`'s C contract: `out` points to writable storage for a pointer.
     unsafe { *out = p };
     0
 }

@@ -53,8 +53,10 @@ fn run_with_rusage(mut cmd: Command) -> Result<(bool, u64, f64)> {
         .context("start gvf-safetyd")?;
     let pid = child.id() as libc::pid_t;
     let mut status = 0;
-    // SAFETY: rusage is plain old data; wait4 fills it for our own child.
+    // SAFETY: `rusage` is a C struct of integers, for which all-zero bytes are a valid value.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `status` and `ru` are live, writable locals of the types wait4 writes, and `pid`
+    // is our own unreaped child (spawned above, not waited on by anything else).
     let rc = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
     let wall = t.elapsed().as_secs_f64();
     if rc != pid {
