@@ -43,6 +43,29 @@ pub enum HandleOutcome {
 /// time uses an instance and handlers cannot reach it.
 ///
 /// Dropping it unsubscribes every subscription, destroys the instance, then frees the handlers.
+///
+/// The URL is always the caller's: the crate never reads `LCM_DEFAULT_URL` (the programs read it
+/// once, as their documented default). `udpm://` multicast reaches the network: the project's tests
+/// use it only inside private network namespaces.
+///
+/// ```
+/// use gvf_lcm::{HandleOutcome, Lcm};
+/// use msg_types::{AccCommand, LcmMessage};
+/// use std::sync::mpsc;
+/// use std::time::Duration;
+///
+/// // memq:// delivers within one instance, in the process.
+/// let mut lcm = Lcm::new("memq://").unwrap();
+/// let (tx, rx) = mpsc::channel();
+/// lcm.subscribe_message("ACC_COMMAND", move |_, msg: Result<&AccCommand, _>| {
+///     let _ = tx.send(msg.cloned());
+/// })
+/// .unwrap();
+/// let cmd = AccCommand { utime: 7, ..Default::default() };
+/// lcm.publish_message("ACC_COMMAND", &cmd).unwrap();
+/// assert_eq!(lcm.handle_timeout(Duration::from_millis(100)).unwrap(), HandleOutcome::Handled);
+/// assert_eq!(rx.try_recv().unwrap(), Ok(cmd));
+/// ```
 pub struct Lcm {
     pub(crate) raw: NonNull<LcmT>,
     pub(crate) url: String,
