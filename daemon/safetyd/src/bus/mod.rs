@@ -1,21 +1,6 @@
-//! LCM I/O on [`gvf_lcm`], on the bus URL the daemon was given ([`bus_url`]). Each thread
-//! creates its own instance: the receive thread ([`spawn_receiver`]) one with the input
-//! subscriptions ([`receiver`]), the tick thread's publisher ([`LcmSink`]) one publishing from
-//! the encode buffer without allocating.
-//!
-//! Receiving ([`receiver`]): the input channels' subscription hands the raw bytes to our
-//! decoder (so nothing is dropped silently by a binding), which passes decoded inputs to the
-//! tick through the [`HandOver`] queues, which drop the oldest of a stream when full (counted),
-//! so the receiver never blocks on the tick; a second subscription counts unknown channels.
-//!
-//! liblcm's own receive thread reassembles messages and queues them for this thread. A message
-//! that finds its subscriptions' queues full is dropped by liblcm: the newest, not the oldest,
-//! and liblcm counts nothing (the bus witness, [`crate::bus`], counts it as
-//! undelivered). liblcm's default of 30 messages filled whenever this thread was not scheduled
-//! for ~50 ms of a 10× flood, so the input channels have a subscription and a queue of their
-//! own, `bus.lcm_queue_messages` (256: 4 s of a 20 Hz two-sensor vehicle, 0.4 s of a 10× flood),
-//! and all other channels, counted as unknown unless they are the daemon's own outputs, have
-//! another ([`receiver`]).
+//! LCM I/O on [`gvf_lcm`], on the bus URL the daemon was given ([`bus_url`]): the receive thread
+//! ([`spawn_receiver`]) with its input subscriptions ([`receiver`]), and the tick thread's
+//! publisher ([`LcmSink`]), each on an LCM instance of its own.
 
 mod socket_drops;
 mod witness;
@@ -102,6 +87,16 @@ pub const OTHER_QUEUE_MESSAGES: usize = 30;
 /// The second pattern needs a look-ahead, which liblcm's GRegex (PCRE) has; a liblcm built on
 /// POSIX regular expressions refuses it, and the daemon then runs without counting unknown
 /// channels (logged).
+///
+/// The input subscription hands the raw bytes to our decoder (so no binding drops anything
+/// silently), which passes decoded inputs to the tick through the [`HandOver`] queues; they drop
+/// the oldest of a stream when full (counted), so the receiver never blocks on the tick.
+///
+/// liblcm's own receive thread reassembles messages and queues them for this thread. A message that
+/// finds its subscriptions' queues full is dropped by liblcm, the newest rather than the oldest,
+/// and liblcm counts nothing (the bus witness, [`Witness`], counts it as undelivered). Hence the
+/// input channels' queue of their own, `lcm_queue_messages` (256 by default: 4 s of a 20 Hz
+/// two-sensor vehicle, 0.4 s of a 10× flood) instead of liblcm's default of 30.
 pub fn receiver(
     url: &str,
     decoder: &InputDecoder,

@@ -1,14 +1,15 @@
-//! Datagrams the kernel dropped on this process's UDP sockets because their receive buffer
-//! was full: the one loss below the daemon that no LCM handler ever sees (a dropped fragment
-//! loses its whole message inside liblcm). Read by the receive thread about once a second from
-//! the `drops` column of `/proc/self/net/udp` and `udp6`, for the socket inodes among
-//! `/proc/self/fd`, and reported as `monitor_stats_t.udp_datagrams_dropped`.
+//! Datagrams the kernel dropped on this process's UDP sockets because their receive buffer was
+//! full, reported as `monitor_stats_t.udp_datagrams_dropped`.
 
 use std::collections::HashSet;
 use std::path::Path;
 
 /// Total kernel drops on this process's UDP sockets but `except` (the bus witness's own socket,
 /// [`crate::bus`]); 0 where `/proc` is not readable.
+///
+/// This is the one loss below the daemon that no LCM handler ever sees (a dropped fragment loses
+/// its whole message inside liblcm). The receive thread reads it about once a second: the `drops`
+/// column of `/proc/self/net/udp` and `udp6`, for the socket inodes among `/proc/self/fd`.
 pub fn udp_drops_of_this_process(except: Option<u64>) -> u64 {
     let mut inodes = socket_inodes(Path::new("/proc/self/fd"));
     if let Some(inode) = except {

@@ -1,21 +1,7 @@
-//! The bus witness: a second UDP socket on the daemon's LCM multicast group that reads only
-//! the LCM header of each datagram and counts the messages on the daemon's input channels.
-//! liblcm drops a message, counting nothing, when its queue for the receive thread is full
-//! ([`crate::bus`]); witnessed − decoded is what never reached the decoder, reported as
-//! `monitor_stats_t.msgs_undelivered`. While messages flow it also includes those still queued
-//! inside liblcm. Once the bus is quiet it is exact, with two caveats:
-//! - it is a lower bound if the witness's own socket dropped a message's first datagram
-//!   (its drops are reported at exit as `witness drops`), or missed messages that arrived in
-//!   the moment between liblcm's socket opening and the witness starting to count;
-//! - the witness stops after the receive thread, so at exit it includes input messages that
-//!   arrived after the daemon stopped receiving (0 on a quiet bus).
-//!
-//! LCM's UDP wire format: a short message is one datagram `"LC02"`, sequence number, channel
-//! (NUL-terminated), payload; a long one is fragmented into `"LC03"` datagrams (sequence number,
-//! message size, fragment offset, fragment number, fragment count, all big-endian), and only
-//! fragment 0 carries the channel. So one message is one `LC02` datagram or one `LC03`
-//! fragment 0; a message whose fragment 0 the kernel dropped on both sockets is counted by
-//! neither (the kernel's drop count covers it). Only `udpm://` URLs have a witness.
+//! The bus witness: a second UDP socket on the daemon's LCM multicast group (`udpm://` URLs only)
+//! that reads only the LCM header of each datagram and counts the messages on the daemon's input
+//! channels, so that witnessed − decoded, `monitor_stats_t.msgs_undelivered`, shows what liblcm
+//! dropped ([`crate::bus`]).
 
 use std::io;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -80,6 +66,13 @@ fn parse_port(s: &str) -> Option<u16> {
 
 /// The channel of the message a datagram starts, if it starts one (`LC02`, or `LC03` fragment
 /// 0); `None` for later fragments and anything that is not LCM.
+///
+/// LCM's UDP wire format: a short message is one datagram `"LC02"`, sequence number, channel
+/// (NUL-terminated), payload; a long one is fragmented into `"LC03"` datagrams (sequence number,
+/// message size, fragment offset, fragment number, fragment count, all big-endian), and only
+/// fragment 0 carries the channel. So one message is one `LC02` datagram or one `LC03` fragment 0;
+/// a message whose fragment 0 the kernel dropped on both sockets is counted by neither (the
+/// kernel's drop count covers it).
 pub fn channel_of(datagram: &[u8]) -> Option<&[u8]> {
     let word = |at: usize| -> Option<u32> {
         Some(u32::from_be_bytes(
@@ -103,6 +96,15 @@ pub fn channel_of(datagram: &[u8]) -> Option<&[u8]> {
 }
 
 /// The witness's socket, bound and joined to the group.
+///
+/// Witnessed − decoded is what never reached the decoder: liblcm drops a message, counting nothing,
+/// when its queue for the receive thread is full. While messages flow it also includes those still
+/// queued inside liblcm. Once the bus is quiet it is exact, with two caveats:
+/// - it is a lower bound if this socket dropped a message's first datagram (its drops are reported
+///   at exit as `witness drops`), or missed messages that arrived in the moment between liblcm's
+///   socket opening and the witness starting to count;
+/// - the witness stops after the receive thread, so at exit it includes input messages that arrived
+///   after the daemon stopped receiving (0 on a quiet bus).
 pub struct Witness {
     socket: UdpSocket,
 }

@@ -1,6 +1,5 @@
 //! The data directory: where the built-in default paths (`models/*.card.json`) are found when a
-//! config file does not set them. In order: `GVF_SAFETY_DATA_DIR`, the install's share directory
-//! beside the executable (`<exe>/../share/gvf-safety`), then the source tree.
+//! config file does not set them.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -42,7 +41,8 @@ pub struct DataDir {
     pub source: DataDirSource,
 }
 
-/// The data directory of this process (see the module docs for the order).
+/// The data directory of this process. In order: `GVF_SAFETY_DATA_DIR`, the install's share
+/// directory beside the executable (`<exe>/../share/gvf-safety`), then the source tree.
 pub fn data_dir() -> DataDir {
     find_data_dir(
         std::env::var_os(DATA_DIR_ENV),

@@ -1,7 +1,7 @@
-//! The daemon's configuration: TOML via serde (`deny_unknown_fields` everywhere), one section
-//! per file with its built-in defaults (the paper's parameters, the simulator's front and rear
-//! radar, the shipped models) and its validation; [`load`] reads a file, resolving the default
-//! model paths against the [`data_dir`]. Errors name the file, the line and the field.
+//! The daemon's configuration: TOML via serde (`deny_unknown_fields` everywhere), one section per
+//! file with its built-in defaults (the paper's parameters, the simulator's front and rear radar,
+//! the shipped models) and its validation; [`load`] reads a file, resolving the default model paths
+//! against the [`data_dir`].
 
 mod bus;
 mod control;

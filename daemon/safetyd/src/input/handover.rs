@@ -1,19 +1,5 @@
-//! The receive → tick hand-over: one bounded queue per input stream (each configured sensor,
-//! and the ego state), filled by the receive thread and drained by the tick thread at the top
-//! of each tick.
-//!
-//! Drop policy: when a stream's queue is full its oldest message is dropped (and counted), so
-//! the receiver never blocks on the tick and a flood on one stream cannot push another
-//! stream's data out. Per-stream queues also keep the tick's inputs fresh under wake-up
-//! jitter: the latch ([`crate::stages`]) takes only messages received at or before the tick's
-//! scheduled time, so the queue must still hold, for every stream, the newest message received
-//! before the deadline when the tick thread wakes up (late). A single shared queue flooded at
-//! 600 messages/s and woken 7 ms late held only messages received after the deadline; the
-//! tick then latched nothing new and reused data one period old. A stream's queue covers
-//! `capacity × its message interval` of lateness.
-//!
-//! A budget of cloud points in flight (all streams) bounds memory: beyond it the oldest
-//! messages of the arriving message's own stream go first, then those of the other streams.
+//! The receive → tick hand-over ([`HandOver`]): bounded queues of decoded inputs, filled by the
+//! receive thread and drained by the tick thread at the top of each tick.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -23,6 +9,20 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use crate::input::InputMsg;
 
 /// Bounded hand-over queues, one per input stream.
+///
+/// There is one queue per stream: each configured sensor, and the ego state.
+///
+/// Drop policy: when a stream's queue is full its oldest message is dropped (and counted), so the
+/// receiver never blocks on the tick and a flood on one stream cannot push another stream's data
+/// out. Per-stream queues also keep the tick's inputs fresh under wake-up jitter: the latch
+/// ([`crate::stages`]) takes only messages received at or before the tick's scheduled time, so the
+/// queue must still hold, for every stream, the newest message received before the deadline when
+/// the tick thread wakes up late. A single shared queue, flooded, would hold only messages received
+/// after the deadline, and the tick would reuse data one period old. A stream's queue covers
+/// `capacity × its message interval` of lateness.
+///
+/// A budget of cloud points in flight (all streams) bounds memory: beyond it the oldest messages of
+/// the arriving message's own stream go first, then those of the other streams.
 #[derive(Debug, Clone)]
 pub struct HandOver {
     streams: Arc<[(Sender<InputMsg>, Receiver<InputMsg>)]>,

@@ -1,10 +1,5 @@
-//! Input classification, decoding and counting, shared by the live receive thread and replay.
-//!
-//! Every message seen is classified by channel: an input channel (point clouds, ego state), one
-//! of the daemon's own output channels (ignored: it hears itself on udpm), or unknown (counted).
-//! Input messages are decoded by `msg_types` (never panics) and counted: ok, malformed by
-//! [`DecodeErrorKind`], unknown sensor, oversize. Checks that need the latched state (stale,
-//! future) happen in the tick's latch stage ([`crate::stages`]).
+//! Input classification, decoding and counting ([`InputDecoder`], [`InputCounters`]), shared by the
+//! live receive thread and replay.
 
 mod handover;
 mod recycle;
@@ -198,6 +193,12 @@ pub enum ChannelClass {
 }
 
 /// Classifies, decodes and counts raw messages.
+///
+/// Every message seen is classified by channel: an input channel (point clouds, ego state), one of
+/// the daemon's own output channels (ignored: it hears itself on udpm), or unknown (counted). Input
+/// messages are decoded by `msg_types` (never panics) and counted: ok, malformed by
+/// [`DecodeErrorKind`], unknown sensor, oversize. Checks that need the latched state (stale,
+/// future) happen in the tick's latch stage ([`crate::stages`]).
 #[derive(Debug, Clone)]
 pub struct InputDecoder {
     sensor_points: String,

@@ -1,12 +1,5 @@
-//! Point-cloud buffers handed back from the tick to the decoder. A decoded cloud is a boxed
-//! `point_cloud_t` with five arrays (2.6 MB at 131,072 points); allocating one per message and
-//! freeing the replaced one on the tick thread puts `mmap`/`munmap` and page faults on both
-//! threads. Instead the latch gives every cloud it no longer holds (replaced, stale, future or
-//! dropped) to a [`CloudRecycler`], and the decoder takes its next buffer from the
-//! [`CloudPool`]; `decode_into` overwrites every field, so a recycled buffer decodes to the same
-//! message as a fresh one. The pool is bounded: beyond [`POOL_CAPACITY`] buffers waiting, a
-//! given-back cloud is simply dropped, so it holds at most that many clouds of at most
-//! `tick.max_points_per_cloud` points.
+//! Point-cloud buffers handed back from the tick to the decoder ([`CloudRecycler`] →
+//! [`CloudPool`]), so that neither thread allocates or frees a cloud per message.
 
 use crossbeam_channel::{Receiver, Sender};
 use msg_types::PointCloud;
@@ -15,6 +8,15 @@ use msg_types::PointCloud;
 pub const POOL_CAPACITY: usize = 4;
 
 /// The decoder's side: where its next cloud buffer comes from.
+///
+/// A decoded cloud is a boxed `point_cloud_t` with five arrays (2.6 MB at 131,072 points);
+/// allocating one per message and freeing the replaced one on the tick thread would put
+/// `mmap`/`munmap` and page faults on both threads. Instead the latch gives every cloud it no
+/// longer holds (replaced, stale, future or dropped) to a [`CloudRecycler`], and the decoder takes
+/// its next buffer from here; `decode_into` overwrites every field, so a recycled buffer decodes to
+/// the same message as a fresh one. The pool is bounded: beyond `POOL_CAPACITY` buffers waiting,
+/// a given-back cloud is simply dropped, so it holds at most that many clouds of at most
+/// `tick.max_points_per_cloud` points.
 #[derive(Debug, Clone)]
 pub struct CloudPool {
     rx: Receiver<Box<PointCloud>>,

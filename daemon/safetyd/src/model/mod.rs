@@ -1,19 +1,5 @@
-//! One GVF model: its card (checked against this build's feature schema and the ONNX file's
-//! sha256) and its ONNX Runtime session (one intra-op thread, sequential), with preallocated
-//! input and output buffers. One call predicts all horizons (`[1, F] → [1, H]`).
-//!
-//! Two engines run the network on the tick thread ([`InferenceEngine`]): `gvf_core`'s forward
-//! pass on the weights read from the same verified ONNX file (`native`, the default), or the
-//! ONNX Runtime session (`onnxruntime`). A native model is checked at load against its ONNX
-//! Runtime session on probe inputs and refused if they differ by more than
-//! [`NATIVE_TOLERANCE`]; it then predicts without any heap allocation, which ONNX Runtime's
-//! executor cannot do (it makes ~25 allocations inside every run).
-//!
-//! The input and output tensors are created once and bound to the session with an ORT
-//! `IoBinding`; a prediction writes the features into the bound input, runs the binding through
-//! the C API's `RunWithBinding` and reads the bound output in place. The `ort` crate's `run`
-//! would create an input value, a name map and an output map on every call (heap allocations
-//! on the tick thread); this path leaves only ONNX Runtime's own per-run allocations.
+//! One GVF model ([`GvfModel`]): its verified card and ONNX Runtime session with bound,
+//! preallocated input and output, and the engine that runs it each tick ([`InferenceEngine`]).
 
 mod ort_lib;
 
@@ -127,6 +113,18 @@ pub enum PredictError {
 }
 
 /// A loaded, verified model.
+///
+/// The card is checked against this build's feature schema and the ONNX file's sha256; the session
+/// runs on one intra-op thread, sequentially. One call predicts all horizons (`[1, F] → [1, H]`).
+/// With the `native` engine the network runs on `gvf_core`'s forward pass on the weights of the
+/// same verified file, checked at load against the session on probe inputs (refused beyond
+/// [`NATIVE_TOLERANCE`]), and predicts without any heap allocation.
+///
+/// The input and output tensors are created once and bound to the session with an ORT `IoBinding`;
+/// a prediction writes the features into the bound input, runs the binding through the C API's
+/// `RunWithBinding` and reads the bound output in place. The `ort` crate's `run` would create an
+/// input value, a name map and an output map on every call (heap allocations on the tick thread);
+/// this path leaves only ONNX Runtime's own per-run allocations.
 pub struct GvfModel {
     card: ModelCard,
     onnx_path: PathBuf,

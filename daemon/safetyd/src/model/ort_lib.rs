@@ -1,9 +1,4 @@
 //! Finding and loading the ONNX Runtime shared library (`ort` is built with `load-dynamic`).
-//!
-//! Order: the configured path, then `ORT_DYLIB_PATH`, then the project's own `.venv`
-//! (searched upward from the executable's directory, never from the current directory, for
-//! `.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*`), then the system
-//! loader path (`libonnxruntime.so`). Nothing named by a bus message is ever loaded.
 
 use std::path::{Path, PathBuf};
 
@@ -119,8 +114,11 @@ fn system_library() -> Option<PathBuf> {
         .find(|p| p.exists())
 }
 
-/// Find the ONNX Runtime library (see the module docs for the order). `configured` is the
-/// config key (empty = not set).
+/// Find the ONNX Runtime library. Order: `configured` (the config key; empty = not set), then
+/// `ORT_DYLIB_PATH`, then the project's own `.venv` (searched upward from the executable's
+/// directory, never from the current directory, for
+/// `.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*`), then the system loader
+/// path (`libonnxruntime.so`). Nothing named by a bus message is ever loaded.
 pub fn find_onnxruntime_library(configured: Option<&Path>) -> Result<OrtLibrary, OrtLibError> {
     if let Some(p) = configured.filter(|p| !p.as_os_str().is_empty()) {
         return if p.is_file() {

@@ -1,16 +1,6 @@
-//! The daemon's own record of a live run (`gvf-safetyd run --record FILE`): one LCM log with
-//! every input message the tick took (latched, stale or future), stamped with the receive
-//! stamp the tick used, and every output, stamped with its tick time. Replaying the record
-//! (`gvf-safetyd replay --in FILE`) reproduces the run's outputs byte for byte (record ==
-//! resim), which a log written by another process on the bus cannot promise: its receive
-//! stamps differ from the daemon's by microseconds, enough to put a message on the other side
-//! of a tick boundary.
-//!
-//! [`RecordingSink`] wraps the tick's output sink. The tick thread only moves buffers: the
-//! inputs' encoded bytes come from the receive thread (which keeps them when recording), the
-//! outputs are copied into recycled buffers; a writer thread does the file I/O. If the writer
-//! falls behind by more than [`MAX_BYTES_IN_FLIGHT`], events are dropped and counted (the
-//! record is then incomplete, and says so at exit) rather than the tick waiting for the disk.
+//! The daemon's own record of a live run (`gvf-safetyd run --record FILE`): one LCM log of every
+//! input message the tick took and every output, which `gvf-safetyd replay --in FILE` reproduces
+//! byte for byte ([`RecordingSink`]).
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -52,7 +42,18 @@ pub struct RecordSummary {
     pub dropped: u64,
 }
 
-/// An output sink that also records (see the module docs).
+/// An output sink that also records (wrapping the tick's output sink). The record holds every input
+/// message the tick took (latched, stale or future), stamped with the receive stamp the tick used,
+/// and every output, stamped with its tick time. Replaying it reproduces the run's outputs byte for
+/// byte (record == resim), which a log written by another process on the bus cannot promise: its
+/// receive stamps differ from the daemon's by microseconds, enough to put a message on the other
+/// side of a tick boundary.
+///
+/// The tick thread only moves buffers: the inputs' encoded bytes come from the receive thread
+/// (which keeps them when recording), the outputs are copied into recycled buffers; a writer thread
+/// does the file I/O. If the writer falls behind by more than `MAX_BYTES_IN_FLIGHT`, events are
+/// dropped and counted (the record is then incomplete, and says so at exit) rather than the tick
+/// waiting for the disk.
 pub struct RecordingSink<S: OutputSink> {
     inner: S,
     path: PathBuf,

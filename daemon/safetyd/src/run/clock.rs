@@ -1,10 +1,5 @@
-//! The tick clock: one time base (µs since the epoch) for tick times, receive stamps and
-//! deadlines. [`MonotonicClock`] anchors CLOCK_MONOTONIC to the epoch once at start, so it never
-//! jumps with wall-clock adjustments and sleeps on absolute CLOCK_MONOTONIC deadlines
-//! (`clock_nanosleep(TIMER_ABSTIME)`, no drift); the tick loop can busy-wait the last stretch
-//! before a deadline on it (`spin_until_us`, `tick.spin_lead_ms`). [`MockClock`] is advanced
-//! by tests and by the replay driver: sleeping on it jumps straight to the deadline, nothing
-//! ever waits.
+//! The tick clock: one time base (µs since the epoch) for tick times, receive stamps and deadlines,
+//! either real ([`MonotonicClock`]) or moved by tests and replay ([`MockClock`]).
 
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
@@ -38,6 +33,11 @@ pub trait Clock: Send + Sync {
 pub const FINE_SLEEP_US: i64 = 2_000;
 
 /// Real clock: CLOCK_MONOTONIC, offset to the epoch at construction.
+///
+/// Anchored to the epoch once at start, it never jumps with wall-clock adjustments, and it sleeps
+/// on absolute CLOCK_MONOTONIC deadlines (`clock_nanosleep(TIMER_ABSTIME)`, no drift); the tick
+/// loop can busy-wait the last stretch before a deadline on it (`spin_until_us`,
+/// `tick.spin_lead_ms`).
 #[derive(Debug, Clone, Copy)]
 pub struct MonotonicClock {
     /// epoch_us - monotonic_us at construction.
@@ -123,6 +123,9 @@ impl Clock for MonotonicClock {
 }
 
 /// Test and replay clock: time moves only when told to.
+///
+/// Advanced by tests and by the replay driver: sleeping on it jumps straight to the deadline,
+/// nothing ever waits.
 #[derive(Debug, Clone, Default)]
 pub struct MockClock {
     now_us: Arc<AtomicI64>,

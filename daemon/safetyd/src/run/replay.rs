@@ -1,16 +1,5 @@
-//! Replay mode: ticks driven from log time. Every input event is received at its log `utime`;
-//! tick k runs at `anchor + k·period` with exactly the events received up to then, and its
-//! outputs are written to OUT as whole LCM events stamped with the tick time. The same input
-//! gives a byte-identical OUT. `monitor_stats_t` (timing telemetry) is not written.
-//!
-//! A silent stretch of the log longer than `tick.replay_max_gap_s` is not ticked through: the
-//! replay resumes at the next event (so a bogus far-future stamp cannot make it run for ever).
-//!
-//! Anchor: if the input holds the daemon's own `ACC_COMMAND`s (a log recorded from a live run),
-//! the first one fixes the tick grid and tick number, and between the first and the last of
-//! them only the ticks that have one run: a slot the live run skipped (a deadline miss) is
-//! skipped again, so the replay reproduces that run's ticks (record == resim, exact for the
-//! daemon's own record, [`crate::output`]); otherwise the first input event's time is tick 0.
+//! Replay mode ([`run_replay`]): ticks driven from log time, their outputs written to OUT as whole
+//! LCM events stamped with the tick time; the same input gives a byte-identical OUT.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -132,6 +121,18 @@ impl InputSource for LogSource<'_> {
 }
 
 /// Replay `opts.input` into `opts.output` until the end of the log or `stop`.
+///
+/// Every input event is received at its log `utime`; tick k runs at `anchor + k·period` with
+/// exactly the events received up to then. `monitor_stats_t` (timing telemetry) is not written.
+///
+/// A silent stretch of the log longer than `tick.replay_max_gap_s` is not ticked through: the
+/// replay resumes at the next event (so a bogus far-future stamp cannot make it run for ever).
+///
+/// Anchor: if the input holds the daemon's own `ACC_COMMAND`s (a log recorded from a live run), the
+/// first one fixes the tick grid and tick number, and between the first and the last of them only
+/// the ticks that have one run: a slot the live run skipped (a deadline miss) is skipped again, so
+/// the replay reproduces that run's ticks (record == resim, exact for the daemon's own record,
+/// [`crate::output`]); otherwise the first input event's time is tick 0.
 pub fn run_replay(
     config: &Config,
     models: Models,

@@ -1,7 +1,5 @@
-//! Fixed-rate schedule on absolute deadlines: tick k is due at `start_us + k · period_us`, always.
-//! A tick that starts more than `late_threshold_us` after its deadline is a deadline miss; a slot
-//! that has ended before its tick could start is skipped and also counted as a miss. The
-//! schedule never slips: late ticks are not bunched up and the next deadline stays on the grid.
+//! Fixed-rate schedule on absolute deadlines ([`Schedule`]): tick k is due at
+//! `start_us + k · period_us`, always.
 
 use crate::run::Clock;
 use crate::run::StopSignal;
@@ -20,6 +18,10 @@ pub struct TickStart {
 }
 
 /// Absolute-deadline tick schedule.
+///
+/// A tick that starts more than `late_threshold_us` after its deadline is a deadline miss; a slot
+/// that has ended before its tick could start is skipped and also counted as a miss. The schedule
+/// never slips: late ticks are not bunched up and the next deadline stays on the grid.
 #[derive(Debug, Clone)]
 pub struct Schedule {
     start_us: i64,

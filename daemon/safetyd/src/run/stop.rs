@@ -1,15 +1,16 @@
-//! The stop request shared by the signal handler, the tick thread and the receive thread.
-//!
-//! A flag that threads poll between messages, plus a condition variable the tick thread sleeps
-//! on, so that SIGINT/SIGTERM wakes a tick that is waiting for its deadline at once instead of
-//! at the end of the period. `ctrlc` runs its handler on an ordinary thread, so notifying the
-//! condition variable from it is sound.
+//! The stop request ([`StopSignal`]) shared by the signal handler, the tick thread and the receive
+//! thread.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 /// Set once by whoever wants the run to end; never cleared.
+///
+/// A flag that threads poll between messages, plus a condition variable the tick thread sleeps on,
+/// so that SIGINT/SIGTERM wakes a tick that is waiting for its deadline at once instead of at the
+/// end of the period. `ctrlc` runs its handler on an ordinary thread, so notifying the condition
+/// variable from it is sound.
 #[derive(Debug, Default)]
 pub struct StopSignal {
     requested: AtomicBool,

@@ -1,16 +1,5 @@
-//! Latch stage: zero-order hold of the latest point cloud per configured sensor and the latest
-//! ego state. Each input stream (sensor, ego) is taken in receive order up to the tick time
-//! only (later messages wait for the next tick), so a tick's inputs are defined by receive
-//! stamps and the tick time alone; this is what makes a replay of a recorded run reproduce it.
-//! Streams wait in separate bounded queues, like the hand-over's ([`crate::input`]). A message whose `utime` is not
-//! newer than the latched one (duplicated, reordered, backwards) is stale; one whose `utime` is
-//! further ahead of the tick time than the tolerance is future; both are counted and dropped.
-//! A latched message stamped ahead of the tick time (inside the tolerance) does not make later
-//! messages stale, so one forged future stamp cannot mask a sensor.
-//!
-//! A cloud the latch lets go of (replaced by a newer one, stale, future, or dropped from a full
-//! queue) goes back to the decoder's buffer pool when a [`CloudRecycler`] is set
-//! ([`crate::input`]), so the tick thread frees no cloud memory.
+//! Latch stage ([`Latch`]): zero-order hold of the latest point cloud per configured sensor and the
+//! latest ego state, the first stage of each tick.
 
 use std::collections::VecDeque;
 
@@ -81,6 +70,20 @@ pub struct TakenRaw {
 }
 
 /// Latch state.
+///
+/// Each input stream (sensor, ego) is taken in receive order up to the tick time only (later
+/// messages wait for the next tick), so a tick's inputs are defined by receive stamps and the tick
+/// time alone; this is what makes a replay of a recorded run reproduce it. Streams wait in separate
+/// bounded queues, like the hand-over's ([`crate::input`]).
+///
+/// A message whose `utime` is not newer than the latched one (duplicated, reordered, backwards) is
+/// stale; one whose `utime` is further ahead of the tick time than the tolerance is future; both
+/// are counted and dropped. A latched message stamped ahead of the tick time (inside the tolerance)
+/// does not make later messages stale, so one forged future stamp cannot mask a sensor.
+///
+/// A cloud the latch lets go of (replaced by a newer one, stale, future, or dropped from a full
+/// queue) goes back to the decoder's buffer pool when a [`CloudRecycler`] is set
+/// ([`crate::input`]), so the tick thread frees no cloud memory.
 #[derive(Debug)]
 pub struct Latch {
     /// Messages waiting for a later tick: one queue per sensor, then the ego state's.

@@ -1,7 +1,5 @@
-//! The tick pipeline: latch → perception → features → GVF inference → supervisor and
-//! controller → rear alert → publish. Each stage is a plain struct with preallocated output;
-//! [`Pipeline::tick`] runs them in order with the tick time from its [`TickContext`]. Only the
-//! tick time and the latched inputs feed the outputs; stage durations go to [`Telemetry`].
+//! The tick pipeline ([`Pipeline`]): latch → perception → features → GVF inference → supervisor and
+//! controller → rear alert → publish, run in order by [`Pipeline::tick`].
 
 use std::time::Instant;
 
@@ -118,6 +116,10 @@ struct SensorSlot {
 }
 
 /// The whole per-tick pipeline with its state.
+///
+/// Each stage is a plain struct with preallocated output; [`Pipeline::tick`] runs them in order
+/// with the tick time from its [`TickContext`]. Only the tick time and the latched inputs feed the
+/// outputs; stage durations go to [`Telemetry`].
 #[derive(Debug)]
 pub struct Pipeline {
     sensors: Vec<SensorSlot>,

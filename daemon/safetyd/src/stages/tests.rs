@@ -1,10 +1,4 @@
 //! Mock-clock tests of the whole tick pipeline with hand-built inputs and hand-built models.
-//!
-//! The models are written in the test with the trainer's ONNX exporter
-//! (`gvf_train::card::export_layers`): one Gemm + Sigmoid whose logit is
-//! `0.4 · (gap − box length)` in metres, so a front (rear) object nearer than its safety box
-//! predicts unsafe. Ticks come from [`Schedule`] on a [`MockClock`]: time only moves when the
-//! test says so, nothing sleeps.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -43,6 +37,9 @@ enum Logit {
     InfTimes(&'static str),
 }
 
+/// A hand-built model, written with the trainer's ONNX exporter (`gvf_train::card::export_layers`):
+/// one Gemm + Sigmoid computing `logit`. The tests' front and rear logits are typically
+/// `0.4 · (gap − box length)` in metres, so an object nearer than its safety box predicts unsafe.
 fn write_model(
     dir: &Path,
     name: &str,
@@ -142,6 +139,8 @@ impl Default for World {
     }
 }
 
+/// Ticks come from [`Schedule`] on a [`MockClock`]: time only moves when the test says so, nothing
+/// sleeps.
 struct Rig {
     pipeline: Pipeline,
     decoder: InputDecoder,
