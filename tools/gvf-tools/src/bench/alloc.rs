@@ -1,21 +1,7 @@
-//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline, counted
-//! by a counting allocator that sees *every* heap allocation of the tick thread, Rust and
-//! C/C++ (ONNX Runtime) alike: this binary defines `malloc`, `calloc`, `realloc`, `free` and
-//! the aligned variants itself (forwarding to glibc's `__libc_*`), so every caller in the
-//! process resolves to them; they count only while the calling thread has counting switched
-//! on. It is its own binary so that no other command runs on the interposed allocator.
-//! `gvf-tools bench alloc` starts it and reads its JSON line.
-//!
-//! Per inference engine (`onnxruntime`, `native`) and log (radar-only, LIDAR): the daemon's
-//! `Pipeline` on the shipped (or stand-in) models is
-//! driven from log time as replay drives it; inputs are decoded outside the counted window
-//! (that is the receive thread's work); 100 warm-up ticks, then every `Pipeline::tick` is
-//! counted. Sinks: a discarding sink (the pipeline alone), and inside a private namespace the
-//! daemon's `LcmSink` on `udpm://` (the live path). A breakdown counts single components.
-//!
-//! A second counter, this binary's `#[global_allocator]` (a counting wrapper around
-//! `std::alloc::System`), sees only Rust's allocations in the same window, so the per-tick
-//! figure splits into the project's own code (Rust) and the rest (ONNX Runtime's C++).
+//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline, counted by a
+//! `malloc` interposer (Rust and ONNX Runtime alike) and by a counting `#[global_allocator]` (Rust
+//! only), as `docs/BENCHMARKS.md` describes. It is its own binary so that no other command runs on
+//! the interposed allocator; `gvf-tools bench alloc` starts it and reads its JSON line.
 
 #[allow(dead_code)]
 mod common;

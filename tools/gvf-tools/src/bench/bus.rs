@@ -1,21 +1,6 @@
-//! Bus benchmark of `gvf-tools bench bus` (only inside a private network namespace made by the
-//! run: `scripts/netns-run`, `udpm://…?ttl=0`; outside one the command re-runs itself under it).
-//!
-//! One run holds three processes: the real `gvf-safetyd run` (20 Hz, one configured sensor), a
-//! plain LCM ponger (`gvf-tools bench pong`) and this peer. Every 50 ms the peer
-//! 1. publishes `ego_state_t` and a `point_cloud_t` (radar-sized or 131,072 points) a lead `L`
-//!    before the daemon's next tick (the tick grid is `k · period` on the daemon's
-//!    epoch-anchored CLOCK_MONOTONIC, which the peer shares), and takes the `ACC_COMMAND` and
-//!    `SAFETY_STATE` of that tick; the cloud holds `k mod 7 + 1` points inside the front safety
-//!    box, so `SAFETY_STATE.front_points` proves which cloud the tick used;
-//! 2. half a period later publishes a ping of the same size to the ponger, which answers with
-//!    an `acc_command_t`-sized message: the floor, same traffic shape, same run.
-//!
-//! A fixed-rate daemon holds each input until its next tick by design; that wait is the lead
-//! `L` here. Reported per cycle (µs): raw `publish → ACC_COMMAND` (includes `L`); forward
-//! transport (`publish →` the peer's own copy of the multicast cloud); `tick start →
-//! ACC_COMMAND at the peer` (wake-up, tick compute, encode, publish, return transport); and
-//! their sum, the bus end-to-end compared with the ping-pong round trip.
+//! Bus benchmark of `gvf-tools bench bus`: the real `gvf-safetyd run` over `udpm://` against a
+//! plain LCM ping-pong, only inside a private network namespace (`scripts/netns-run`,
+//! `udpm://…?ttl=0`; outside one the command re-runs itself under it).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -279,6 +264,22 @@ pub fn ensure_netns(args: &[String]) -> Result<Option<std::process::ExitStatus>>
 }
 
 /// One bus run inside the namespace.
+///
+/// It holds three processes: the real `gvf-safetyd run` (20 Hz, one configured sensor), a plain LCM
+/// ponger (`gvf-tools bench pong`) and this peer. Every 50 ms the peer
+/// 1. publishes `ego_state_t` and a `point_cloud_t` (radar-sized or 131,072 points) a lead `L`
+///    before the daemon's next tick (the tick grid is `k · period` on the daemon's epoch-anchored
+///    CLOCK_MONOTONIC, which the peer shares), and takes the `ACC_COMMAND` and `SAFETY_STATE` of
+///    that tick; the cloud holds `k mod 7 + 1` points inside the front safety box, so
+///    `SAFETY_STATE.front_points` proves which cloud the tick used;
+/// 2. half a period later publishes a ping of the same size to the ponger, which answers with an
+///    `acc_command_t`-sized message: the floor, same traffic shape, same run.
+///
+/// A fixed-rate daemon holds each input until its next tick by design; that wait is the lead `L`.
+/// Reported per cycle (µs): raw `publish → ACC_COMMAND` (includes `L`); forward transport
+/// (`publish →` the peer's own copy of the multicast cloud); `tick start → ACC_COMMAND at the peer`
+/// (wake-up, tick compute, encode, publish, return transport); and their sum, the bus end-to-end
+/// compared with the ping-pong round trip.
 pub fn run_one(
     models: &ModelSet,
     daemon_bin: &Path,

@@ -1,9 +1,7 @@
-//! `gvf-tools bench PART`: the benchmark suite of issue 8, each stage against its floor.
-//! Parts: `stages`, `loop`, `replay`, `alloc`, `bus` (udpm; re-runs itself under
-//! `scripts/netns-run` when outside a private namespace), `report` (the table from the JSON
-//! results), and `all` (every part, then `report`). Results go to `--out-dir` (default
-//! `docs/bench`): `results/PART.json`, `.hgrm` files per part, and `RESULTS.md`.
-//! `pong` is the bus benchmark's plain LCM peer.
+//! `gvf-tools bench PART`: the benchmark suite, each stage against its floor (parts `stages`,
+//! `loop`, `replay`, `alloc`, `bus`, `report` for the table from the JSON results, `all` for every
+//! part then `report`; `pong` is the bus benchmark's plain LCM peer). Results go to `--out-dir`
+//! (default `docs/bench`): `results/PART.json`, `.hgrm` files per part, and `RESULTS.md`.
 
 mod bus;
 mod common;

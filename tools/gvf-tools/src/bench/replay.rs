@@ -1,11 +1,6 @@
-//! Replay throughput and memory of `gvf-tools bench replay`:
-//! - ticks/s of `gvf_safetyd::run::run_replay` (the daemon's replay: anchor pass, decode,
-//!   tick, write OUT) on the radar-only and LIDAR logs, as fast as possible, in-process. The
-//!   log is read through once before the clock starts, so that the figure is the replay's and
-//!   not the disk's (the 3.4 GB LIDAR log read cold ran at a fifth of the speed);
-//! - peak RSS of the `gvf-safetyd replay` binary on the same logs (`wait4` rusage of the child).
-//!
-//! Live peak RSS is taken from the bus benchmark's daemon (`VmHWM` before it stops).
+//! Replay throughput and memory of `gvf-tools bench replay`: ticks/s of
+//! `gvf_safetyd::run::run_replay` in-process and peak RSS of the `gvf-safetyd replay` binary, on
+//! the radar-only and LIDAR logs.
 
 use gvf_safetyd::run::StopSignal;
 use std::path::{Path, PathBuf};
@@ -73,6 +68,11 @@ fn warm_page_cache(log: &Path) -> Result<()> {
 }
 
 /// Replay `log` in-process and with the binary.
+///
+/// The in-process replay (anchor pass, decode, tick, write OUT) runs as fast as possible; the log
+/// is read through once before the clock starts, so that the figure is the replay's and not the
+/// disk's. The binary's peak RSS is the `wait4` rusage of the child. (Live peak RSS is taken from
+/// the bus benchmark's daemon, `VmHWM` before it stops.)
 #[allow(clippy::too_many_arguments)]
 pub fn run_one(
     env: &ort::environment::Environment,

@@ -1,20 +1,5 @@
-//! Stage benchmarks of `gvf-tools bench stages`, each against its floor, interleaved in one run
-//! so that both sides see the same machine state:
-//! - box pass (gvf_core `PointPass`: transform, both safety boxes, corridor nearest) over
-//!   131,072 and 64 points of recorded clouds vs a memcpy of the same x/y/z bytes, and the
-//!   perception tick around it (the pass plus the two trackers); for the small cloud also the
-//!   pass over an empty cloud from the same sensor, the part of its cost the points do not
-//!   set;
-//! - `point_cloud_t` decode of the same clouds (the receive thread's work);
-//! - features (gvf_core `FeatureBuilder`);
-//! - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is
-//!   the batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a
-//!   native forward pass of the same weights (`gvf_core::mlp::Mlp`, one nalgebra `gemv` per
-//!   layer read back from the ONNX file; the daemon's `native` engine runs the same code);
-//! - controller (rule, Alg. 3), supervisor and rear alert.
-//!
-//! Sub-µs stages are timed in batches of calls (the clock costs ~20 ns); per-call values are
-//! the batch time divided by the batch size.
+//! Stage benchmarks of `gvf-tools bench stages`, each against its floor, interleaved in one run so
+//! that both sides see the same machine state.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -598,6 +583,22 @@ fn control(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
 }
 
 /// Run the stage benchmarks on clouds from `radar_log` and `lidar_log`.
+///
+/// The stages (table in `docs/BENCHMARKS.md`):
+/// - box pass (gvf_core `PointPass`: transform, both safety boxes, corridor nearest) over 131,072
+///   and 64 points of recorded clouds vs a memcpy of the same x/y/z bytes, and the perception tick
+///   around it (the pass plus the two trackers); for the small cloud also the pass over an empty
+///   cloud from the same sensor, the part of its cost the points do not set;
+/// - `point_cloud_t` decode of the same clouds (the receive thread's work);
+/// - features (gvf_core `FeatureBuilder`);
+/// - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is the
+///   batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a native
+///   forward pass of the same weights (`gvf_core::mlp::Mlp`, one nalgebra `gemv` per layer read
+///   back from the ONNX file; the daemon's `native` engine runs the same code);
+/// - controller (rule, Alg. 3), supervisor and rear alert.
+///
+/// Sub-µs stages are timed in batches of calls (the clock's own cost would swamp a single call);
+/// per-call values are the batch time divided by the batch size.
 pub fn run(
     env: &ort::environment::Environment,
     models: &ModelSet,

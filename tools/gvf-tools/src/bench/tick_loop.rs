@@ -1,15 +1,6 @@
-//! Loop benchmark of `gvf-tools bench loop`: the daemon's fixed-rate tick loop at a given rate
-//! on a recorded log, beside `cyclictest` (Debian `rt-tests`) at the same interval and
-//! scheduling policy, run at the same time.
-//!
-//! The tick side is the daemon's own loop, `gvf_safetyd::run::TickLoop` (the one
-//! `run_live` runs): `MonotonicClock`, `Schedule` (absolute deadlines), `HandOver`,
-//! `Pipeline::tick`, `Telemetry`, `monitor_stats_t` every second. Only the two ends differ: a feeder thread plays the log in real time into the hand-over (decoding
-//! with the daemon's `InputDecoder`, as the receive thread does; message `utime`s are rebased
-//! to the receive time and the log is looped when shorter than the run), and outputs are
-//! encoded and published into a counting sink instead of LCM (the bus has its own benchmark).
-//! Policy: SCHED_OTHER at nice −5, as the systemd unit runs the daemon; cyclictest gets the
-//! same (`nice -n -5 cyclictest --policy=other`).
+//! Loop benchmark of `gvf-tools bench loop`: the daemon's own fixed-rate tick loop
+//! (`gvf_safetyd::run::TickLoop`) at a given rate on a recorded log, beside `cyclictest` (Debian
+//! `rt-tests`) at the same interval and scheduling policy, run at the same time.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -313,6 +304,15 @@ impl LoopVariant {
 }
 
 /// One loop run; `.hgrm` files and cyclictest's output go under `out_dir`.
+///
+/// The tick side is the loop `run_live` runs: `MonotonicClock`, `Schedule` (absolute deadlines),
+/// `HandOver`, `Pipeline::tick`, `Telemetry`, `monitor_stats_t` every second. Only the two ends
+/// differ: a feeder thread plays the log in real time into the hand-over (decoding with the
+/// daemon's `InputDecoder`, as the receive thread does; message `utime`s are rebased to the receive
+/// time and the log is looped when shorter than the run), and outputs are encoded and published
+/// into a [`CountingSink`] instead of LCM (the bus has its own benchmark). Policy: SCHED_OTHER at
+/// nice −5, as the systemd unit runs the daemon; cyclictest gets the same
+/// (`nice -n -5 cyclictest --policy=other`).
 pub fn run_one(
     env: &ort::environment::Environment,
     models: &ModelSet,

@@ -1,14 +1,5 @@
-//! The experiments' [`Predictor`]: the shipped GVFs through ONNX Runtime,
-//! batched. The current tick's feature rows come from `gvf_core`'s
-//! `FeatureBuilder`; each candidate action overwrites only the schema's
-//! action column, and all candidates of one head go through one
-//! `[N, F]` inference call.
-//!
-//! Card checks (schema, sha256) and the ONNX Runtime library locator are the
-//! daemon's (`gvf_safetyd::model::load_card`, `sha256_hex`,
-//! `ort_lib::init_onnxruntime`); the session here is built like the
-//! daemon's (one intra-op thread) but accepts a batch, which the daemon's
-//! batch-1 `GvfModel::predict` does not.
+//! The experiments' [`Predictor`]: the shipped GVFs through ONNX Runtime, batched
+//! ([`OrtPredictor`]).
 
 use std::path::Path;
 
@@ -105,6 +96,15 @@ impl BatchedModel {
 }
 
 /// The three GVFs plus the current tick's feature rows.
+///
+/// The current tick's feature rows come from `gvf_core`'s `FeatureBuilder`; each candidate action
+/// overwrites only the schema's action column, and all candidates of one head go through one
+/// `[N, F]` inference call.
+///
+/// Card checks (schema, sha256) and the ONNX Runtime library locator are the daemon's
+/// (`gvf_safetyd::model::load_card`, `sha256_hex`, `ort_lib::init_onnxruntime`); the session here
+/// is built like the daemon's (one intra-op thread) but accepts a batch, which the daemon's batch-1
+/// `GvfModel::predict` does not.
 pub struct OrtPredictor {
     front: BatchedModel,
     rear: BatchedModel,

@@ -1,11 +1,6 @@
-//! Closed-loop simulation on the LCM bus: publish SENSOR_POINTS, EGO_STATE and SIM_TRUTH every
-//! 20 Hz step and apply the latest ACC_COMMAND.target_speed_mps to the ego, in real time or in
-//! lockstep (one step per ACC_COMMAND computed from that step's EGO_STATE: a command whose
-//! `ego_utime` is older answers an earlier step and is dropped; a step not answered within
-//! [`REPUBLISH_AFTER`] is published again, so a daemon that missed it, e.g. while it was
-//! still loading its models, picks it up). The bus URL comes from the command
-//! ([`ClosedLoopOptions::bus_url`]); `udpm://` is refused outside a private namespace
-//! (scripts/netns-run).
+//! Closed-loop simulation on the LCM bus ([`run_closed_loop`]): publish SENSOR_POINTS, EGO_STATE
+//! and SIM_TRUTH every 20 Hz step and apply the latest ACC_COMMAND.target_speed_mps to the ego, in
+//! real time or in lockstep.
 
 use anyhow::{bail, Context, Result};
 use gvf_sim::msgs::{ego_state_msg, fill_point_cloud, sim_truth_msg, EPOCH_BASE_US};
@@ -126,6 +121,13 @@ fn take_answer(
 }
 
 /// Run `spec` to its end on the bus; `on_step` sees every published step's truth.
+///
+/// Lockstep is one step per ACC_COMMAND computed from that step's EGO_STATE: a command whose
+/// `ego_utime` is older answers an earlier step and is dropped; a step not answered within
+/// [`REPUBLISH_AFTER`] is published again, so a daemon that missed it, e.g. while it was still
+/// loading its models, picks it up. The bus URL comes from the command
+/// ([`ClosedLoopOptions::bus_url`]); `udpm://` is refused outside a private namespace
+/// (scripts/netns-run).
 pub fn run_closed_loop(
     spec: &ScenarioSpec,
     seed: u64,
