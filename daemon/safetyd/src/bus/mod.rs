@@ -126,7 +126,9 @@ pub fn receiver(
                 }
             }
             // Not an input after all (PCRE's `$` also matches before a trailing newline).
-            ChannelClass::OwnOutput | ChannelClass::Unknown => d.counters().count_unknown_channel(),
+            ChannelClass::OwnOutput | ChannelClass::Unknown => {
+                d.counters().count_unknown_channel(r.channel)
+            }
         }
     };
     let [points, ego] = decoder.input_channels();
@@ -143,7 +145,7 @@ pub fn receiver(
     let d = decoder.clone();
     let others = move |r: Received<'_>| {
         if d.classify_name(r.channel) == ChannelClass::Unknown {
-            d.counters().count_unknown_channel();
+            d.counters().count_unknown_channel(r.channel);
         }
     };
     match lcm.subscribe(&format!("(?!(?:{known})$).*"), others) {

@@ -6,9 +6,11 @@
 //! [`DecodeErrorKind`], unknown sensor, oversize. Checks that need the latched state (stale,
 //! future) happen in the tick's latch stage ([`crate::stages`]).
 
+mod first_name;
 mod handover;
 mod recycle;
 
+pub use first_name::{FirstName, Name, FIRST_NAME_BYTES};
 pub use handover::HandOver;
 pub use recycle::{CloudPool, CloudRecycler};
 
@@ -34,6 +36,10 @@ pub struct InputCounters {
     pub unknown_channel: AtomicU64,
     /// Clouds from a sensor id not in the config (or of another kind than configured).
     pub unknown_sensor: AtomicU64,
+    /// The first unknown channel since the event log last looked.
+    pub first_unknown_channel: FirstName,
+    /// The first unknown sensor id since the event log last looked.
+    pub first_unknown_sensor: FirstName,
     /// Dropped by the hand-over queue (oldest first).
     pub dropped: AtomicU64,
     /// Datagrams the kernel dropped on the daemon's UDP sockets (receive buffer full), as last
@@ -100,8 +106,10 @@ impl InputCounters {
         Self::inc(&self.dropped);
     }
 
-    /// Count one message on an unknown channel.
-    pub fn count_unknown_channel(&self) {
+    /// Count one message on an unknown channel (`None`: its name is not UTF-8).
+    pub fn count_unknown_channel(&self, channel: Option<&str>) {
+        self.first_unknown_channel
+            .note(channel.unwrap_or("(not UTF-8)"));
         Self::inc(&self.unknown_channel);
     }
 
@@ -317,6 +325,7 @@ impl InputDecoder {
                     .iter()
                     .position(|(id, kind)| *id == cloud.sensor_id && *kind == cloud.sensor_kind)
                 else {
+                    self.counters.first_unknown_sensor.note(&cloud.sensor_id);
                     InputCounters::inc(&self.counters.unknown_sensor);
                     self.pool.give_back(cloud);
                     return None;
@@ -353,7 +362,7 @@ impl InputDecoder {
     pub fn decode(&self, channel: &str, data: &[u8], recv_us: i64) -> Option<InputMsg> {
         match self.classify(channel) {
             ChannelClass::Unknown => {
-                self.counters.count_unknown_channel();
+                self.counters.count_unknown_channel(Some(channel));
                 None
             }
             ChannelClass::OwnOutput => None,

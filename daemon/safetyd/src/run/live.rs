@@ -175,6 +175,7 @@ pub fn run_live(
         real_time: Some(RealTime {
             counters: &counters,
         }),
+        events: Some(&counters),
     }
     .run(start_us, 0, &mut source, sink.as_dyn(), &mut telemetry)?;
     stop.request();

@@ -179,6 +179,7 @@ pub fn run_replay(
             clock: &clock,
             stop: &stop,
             real_time: None,
+            events: Some(&counters),
         }
         .run(
             anchor.start_us,

@@ -1,6 +1,7 @@
 //! The one tick driver of every mode: a fixed-rate [`Schedule`] on a [`Clock`], each tick fed by
 //! an [`InputSource`] (the live hand-over queues, a log, a simulator) and run through the
-//! [`Pipeline`]; live runs add the real-time parts (warm-up, spin, jitter, `monitor_stats_t`).
+//! [`Pipeline`]; live runs add the real-time parts (warm-up, spin, jitter, `monitor_stats_t`),
+//! live runs and replays the [`EventLog`].
 
 use std::time::Instant;
 
@@ -13,6 +14,7 @@ use crate::output::fill_monitor_stats;
 use crate::output::OutputSink;
 use crate::output::Telemetry;
 use crate::run::Clock;
+use crate::run::EventLog;
 use crate::run::StopSignal;
 use crate::run::{Schedule, TickStart};
 use crate::stages::{Pipeline, TickContext, TickOutputs};
@@ -85,6 +87,9 @@ pub struct TickLoop<'a> {
     pub stop: &'a StopSignal,
     /// `Some` on the real clock (live runs, the loop benchmark).
     pub real_time: Option<RealTime<'a>>,
+    /// `Some` to log the run's state changes ([`EventLog`]) with these receive-side counters
+    /// (live runs and replays; the health line only on the real clock).
+    pub events: Option<&'a InputCounters>,
 }
 
 impl TickLoop<'_> {
@@ -107,6 +112,9 @@ impl TickLoop<'_> {
         let mut stats = MonitorStats::default();
         let mut stats_buf = Vec::with_capacity(256);
         let mut overruns = 0;
+        let mut events = self
+            .events
+            .map(|c| (EventLog::new(config, self.real_time.is_some()), c));
         let (warm_up_lead_us, spin_lead_us) = match self.real_time {
             Some(_) => (
                 (config.tick.warm_up_lead_ms * 1e3).round() as i64,
@@ -185,6 +193,18 @@ impl TickLoop<'_> {
                 let t = Instant::now();
                 self.pipeline.tick(&ctx, sink, None, telemetry);
                 telemetry.record_tick_compute(t.elapsed().as_micros() as i64);
+            }
+            if let Some((log, counters)) = events.as_mut() {
+                log.after_tick(ctx.now_us, self.pipeline, counters);
+                if log.health_due(ctx.now_us) {
+                    log.health(
+                        ctx.now_us,
+                        &self.pipeline.counts(),
+                        &counters.snapshot(),
+                        schedule.misses(),
+                        telemetry,
+                    );
+                }
             }
             if !source.after_tick(ctx.now_us, self.pipeline.outputs(), telemetry)? {
                 break;

@@ -266,6 +266,16 @@ impl Pipeline {
         &self.perception_out
     }
 
+    /// The last tick's latched inputs and their ages.
+    pub fn latched(&self) -> &LatchOutput {
+        &self.latch_out
+    }
+
+    /// The last tick's supervisor decision.
+    pub fn supervisor_output(&self) -> &SupervisorOutput {
+        &self.supervisor_out
+    }
+
     fn stage_perception(&mut self, now_us: i64) {
         let ego_speed = self
             .latch_out

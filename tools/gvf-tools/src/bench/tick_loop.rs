@@ -387,6 +387,7 @@ pub fn run_one(
         real_time: Some(RealTime {
             counters: &counters,
         }),
+        events: None,
     }
     .run(start_us, 0, &mut source, &mut sink, &mut telemetry)?;
     let duration_s = wall.elapsed().as_secs_f64();

@@ -153,6 +153,7 @@ pub fn run_episode(
         clock: &clock,
         stop: &StopSignal::new(),
         real_time: None,
+        events: None,
     }
     .run(start_us, 0, &mut source, &mut Discard, telemetry)?;
     Ok((source.summary, pipeline.into_models()))
