@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use gvf_safetyd::output::Telemetry;
 use gvf_safetyd::run::StopSignal;
 use gvf_safetyd::run::{check_bus_policy, run_live, RunReport};
@@ -35,6 +35,9 @@ enum Command {
         /// every output, as an LCM log; `replay --in` it to reproduce the run byte for byte.
         #[arg(long, value_name = "FILE.lcmlog")]
         record: Option<PathBuf>,
+        /// Log lines on stderr as text or one JSON object per line (`RUST_LOG` filters both).
+        #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+        log_format: LogFormat,
     },
     /// Print the full default configuration as TOML, the model cards as they resolve now.
     PrintConfig,
@@ -52,7 +55,43 @@ enum Command {
         /// Pace at X times real time (default: as fast as possible).
         #[arg(long, value_name = "X")]
         speed: Option<f64>,
+        /// Log lines on stderr as text or one JSON object per line (`RUST_LOG` filters both).
+        #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+        log_format: LogFormat,
     },
+}
+
+/// The form of the log lines on stderr.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum LogFormat {
+    /// One line of text per event (no colours unless stderr is a terminal).
+    Text,
+    /// One JSON object per line (tracing-subscriber's JSON formatter).
+    Json,
+}
+
+impl Cli {
+    fn log_format(&self) -> LogFormat {
+        match self.command {
+            Command::Run { log_format, .. } | Command::Replay { log_format, .. } => log_format,
+            Command::PrintConfig => LogFormat::Text,
+        }
+    }
+}
+
+/// Log to stderr in `format`, filtered by `RUST_LOG` (default `info`).
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(filter);
+    match format {
+        LogFormat::Text => builder
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .init(),
+        LogFormat::Json => builder.json().init(),
+    }
 }
 
 fn install_stop_handler() -> Result<Arc<StopSignal>, DaemonError> {
@@ -110,7 +149,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             say(gvf_safetyd::config::print_config().trim_end());
             Ok(())
         }
-        Command::Run { config, record } => {
+        Command::Run { config, record, .. } => {
             let p = prepare(config.as_deref())?;
             let cfg = &p.config;
             let env_url = std::env::var_os("LCM_DEFAULT_URL");
@@ -125,6 +164,7 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
             output,
             config,
             speed,
+            ..
         } => {
             if !input.is_file() {
                 return Err(DaemonError::OpenInput {
@@ -157,15 +197,8 @@ fn run(cli: Cli) -> Result<(), DaemonError> {
 }
 
 fn main() {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
     let cli = Cli::parse();
+    init_logging(cli.log_format());
     let code = match run(cli) {
         Ok(()) => 0,
         Err(e) => {
