@@ -893,6 +893,11 @@ fn sigint_and_sigterm_under_load_stop_within_200_ms() {
 
 /// An input log of `seconds` at 20 Hz: ego state and both radars, a car 30 m ahead.
 fn input_log(path: &Path, seconds: i64) {
+    input_log_with_gap(path, seconds, "", 0..0);
+}
+
+/// [`input_log`] with sensor `silent` not reporting in the 20 Hz steps `gap`.
+fn input_log_with_gap(path: &Path, seconds: i64, silent: &str, gap: std::ops::Range<i64>) {
     let mut w = LogWriter::create(path).unwrap();
     let t0 = 1_700_000_000_000_000i64;
     let target = |id: &str, utime: i64| {
@@ -918,10 +923,12 @@ fn input_log(path: &Path, seconds: i64) {
             ..Default::default()
         };
         w.write_message(u, "EGO_STATE", &ego).unwrap();
-        w.write_message(u + 1, "SENSOR_POINTS", &target("radar_front", u))
-            .unwrap();
-        w.write_message(u + 2, "SENSOR_POINTS", &target("radar_rear", u))
-            .unwrap();
+        for (i, id) in ["radar_front", "radar_rear"].into_iter().enumerate() {
+            if !(id == silent && gap.contains(&k)) {
+                w.write_message(u + 1 + i as i64, "SENSOR_POINTS", &target(id, u))
+                    .unwrap();
+            }
+        }
     }
     w.into_inner().unwrap();
 }
@@ -1007,6 +1014,118 @@ fn replay_stopped_by_signals_leaves_whole_events() {
         assert_eq!(n % 3, 0, "{name}: a tick's outputs were cut in the middle");
         assert!(ms <= 200.0, "{name}: replay stopped in {ms:.1} ms");
     }
+}
+
+/// The event log in a replay: a radar silent for 1 s gives its stale line, the fail-safe
+/// line naming it, its fresh line and the recovery, in that order, as text and as one JSON
+/// object per line; a message on a foreign channel is named. The outputs do not depend on the
+/// log format.
+#[test]
+fn replay_logs_a_silent_sensor_its_fail_safe_and_the_recovery() {
+    let dir = TempDir::new("rel-replay-events");
+    let cards = model_cards(&dir.join("models"));
+    let config = write_config(&dir, "replay.toml", &base_config(&dir, &cards));
+    let input = dir.join("in.lcmlog");
+    input_log_with_gap(&input, 6, "radar_rear", 40..60);
+    {
+        let mut events: Vec<_> = LogReader::open(&input)
+            .unwrap()
+            .map(Result::unwrap)
+            .collect();
+        let mut w = LogWriter::create(&input).unwrap();
+        events[10].channel = "ROGUE_CHANNEL".into();
+        for e in &events {
+            w.write_event(e.utime, &e.channel, &e.data).unwrap();
+        }
+        w.into_inner().unwrap();
+    }
+    let replay = |format: &str| {
+        let out = dir.join(format!("out-{format}.lcmlog"));
+        let mut c = Command::new(daemon_bin());
+        c.args(["replay", "--log-format", format, "--in"])
+            .arg(&input)
+            .arg("--out")
+            .arg(&out)
+            .arg("--config")
+            .arg(&config)
+            .env("RUST_LOG", "info");
+        let o = run_with_timeout(c, Duration::from_secs(120));
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{format}: {stderr}");
+        (stderr, std::fs::read(&out).unwrap())
+    };
+    let (text, out_text) = replay("text");
+    let (json, out_json) = replay("json");
+    assert!(out_text == out_json, "the log format changed the outputs");
+
+    let position = |needle: &str, from: usize| {
+        text[from..]
+            .find(needle)
+            .map(|i| i + from)
+            .unwrap_or_else(|| panic!("no {needle:?} after byte {from} in:\n{text}"))
+    };
+    let stale = position("sensor stale", 0);
+    assert!(text[stale..].starts_with("sensor stale utime="), "{text}");
+    assert!(text[stale..]
+        .lines()
+        .next()
+        .unwrap()
+        .contains("sensor=\"radar_rear\""));
+    let entered = position("fail-safe entered", stale);
+    assert!(
+        text[entered..]
+            .lines()
+            .next()
+            .unwrap()
+            .contains("cause=sensor radar_rear stale"),
+        "{text}"
+    );
+    let fresh = position("sensor fresh again", entered);
+    let left = position("fail-safe left: recovered", fresh);
+    assert!(text[left..]
+        .lines()
+        .next()
+        .unwrap()
+        .contains("healthy_ticks=4"));
+    assert!(text.contains("first_channel=\"ROGUE_CHANNEL\""), "{text}");
+    assert_eq!(text.matches("fail-safe entered").count(), 1, "{text}");
+
+    let mut messages = Vec::new();
+    for line in json.lines() {
+        let v: serde_json::Value = serde_json::from_str(line)
+            .unwrap_or_else(|e| panic!("not one JSON object per line ({e}): {line:?}"));
+        let fields = &v["fields"];
+        let message = fields["message"].as_str().unwrap_or_default().to_owned();
+        if message == "fail-safe entered" {
+            assert_eq!(fields["cause"], "sensor radar_rear stale", "{line}");
+            assert_eq!(v["target"], "gvf_safetyd::events", "{line}");
+        }
+        messages.push(message);
+    }
+    let order: Vec<&str> = messages
+        .iter()
+        .map(String::as_str)
+        .filter(|m| {
+            [
+                "sensor stale",
+                "fail-safe entered",
+                "sensor fresh again",
+                "fail-safe left: recovered",
+            ]
+            .contains(m)
+        })
+        .collect();
+    assert_eq!(
+        order,
+        [
+            "fail-safe left: recovered",
+            "sensor stale",
+            "fail-safe entered",
+            "sensor fresh again",
+            "fail-safe left: recovered"
+        ],
+        "{json}"
+    );
 }
 
 /// `gvf-safetyd run --config CONFIG` on memq (no network): exit code 2, every needle in
