@@ -180,6 +180,7 @@ pub fn run_replay(
             clock: &clock,
             stop: &stop,
             real_time: None,
+            events: Some(&counters),
         }
         .run(
             anchor.start_us,
