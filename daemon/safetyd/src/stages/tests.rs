@@ -70,7 +70,7 @@ fn write_model(
         weight,
         bias,
     }];
-    let inputs = CardInputs::hand_set(cumulant, "hand-built test model (pipeline_tests.rs)");
+    let inputs = CardInputs::hand_set(cumulant, "hand-built test model (stages tests)");
     export_layers(dir, name, &layers, &inputs).expect("model exports")
 }
 
