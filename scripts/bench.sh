@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-#! bench.sh [--quick] [gvf-tools bench options]: the whole benchmark suite of issue 8 with one
+#! bench.sh [--quick] [gvf-tools bench options]: the whole benchmark suite with one
 #! command. Builds release, installs cyclictest (Debian rt-tests) if missing, records the
 #! radar-only and LIDAR logs with `gvf-tools sim` (once; kept in $CARGO_TARGET_DIR/bench-logs),
 #! runs `gvf-tools bench all` (stages, replay, allocations, bus, tick loop beside cyclictest;

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# flood.sh: the recorded flood run of the reliability work (issue 9, docs/reliability.md):
+# flood.sh: the recorded flood run of the reliability work (docs/reliability.md):
 # gvf-safetyd (release build, default config) under 10x the expected message rate with
 # 131,072-point clouds from radar_front at 20 Hz, for SECONDS (default 60), inside a private
 # network namespace (scripts/netns-run, udpm ttl=0). Runs the ignored integration test

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# soak.sh: the recorded soak of the reliability work (issue 9, docs/reliability.md): gvf-safetyd
+# soak.sh: the recorded soak of the reliability work (docs/reliability.md): gvf-safetyd
 # (release build) at 20 Hz against `gvf-tools sim --closed-loop` for SECONDS (default 3600),
 # scenario SCENARIO (default random), inside a private network namespace (scripts/netns-run,
 # udpm ttl=0). Runs the ignored integration test `reliability::soak_recorded_run`

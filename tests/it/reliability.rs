@@ -1,4 +1,4 @@
-//! Reliability and security of gvf-safetyd (issue 9): bad input, faults, load and shutdown,
+//! Reliability and security of gvf-safetyd: bad input, faults, load and shutdown,
 //! against the real binary. The udpm tests run inside private network namespaces
 //! ([`in_netns_with_url`]) with the hostile Python peer `tests/peer/adversary.py` (pip `lcm`,
 //! lcm-gen'd classes) as the vehicle's inputs and the attacker; the Rust side listens to the
@@ -1321,7 +1321,7 @@ fn median(v: &mut [u64]) -> u64 {
     v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
-/// The recorded flood (issue 9): `GVF_FLOOD_SECONDS` (default 60) at 10× the message rate with
+/// The recorded flood: `GVF_FLOOD_SECONDS` (default 60) at 10× the message rate with
 /// 131k-point clouds from radar_front at 20 Hz, default queue. Run by `scripts/flood.sh`
 /// (release build); prints the figures and checks the limits: RSS growth ≤ 5 MB after a 5 s
 /// warm-up, deadline misses ≤ 0.1%, every message counted, ticks on the newest data, a clean
@@ -1445,7 +1445,7 @@ fn flood_recorded_run() {
     });
 }
 
-/// The soak (issue 9): `GVF_SOAK_SECONDS` (default 3600) at 20 Hz with `gvf-tools sim
+/// The soak: `GVF_SOAK_SECONDS` (default 3600) at 20 Hz with `gvf-tools sim
 /// --closed-loop` (scenario `GVF_SOAK_SCENARIO`, default `random`), one episode after another
 /// (seeds 1, 2, …; an episode ends at a collision or its time limit, and the next simulator
 /// process starts at once, as a restarted publisher) until the time is up. Run by `scripts/soak.sh`
