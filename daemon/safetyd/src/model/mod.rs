@@ -48,12 +48,22 @@ pub const NATIVE_PROBE_ROWS: usize = 64;
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// The card file is missing or unreadable.
-    #[error("model card {}: {reason}", path.display())]
+    #[error("model card {}: cannot read it", path.display())]
     CardRead {
         /// The card.
         path: PathBuf,
         /// Why.
-        reason: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The card is not JSON for a model card.
+    #[error("model card {}: not a model card", path.display())]
+    CardJson {
+        /// The card.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
     },
     /// The card is not valid JSON for a model card, or fails its own checks.
     #[error("model card {}: {reason}", path.display())]
@@ -74,12 +84,13 @@ pub enum ModelError {
         found: Cumulant,
     },
     /// The ONNX file is missing or unreadable.
-    #[error("model {}: {reason}", path.display())]
+    #[error("model {}: cannot read it", path.display())]
     OnnxRead {
         /// The ONNX file.
         path: PathBuf,
         /// Why.
-        reason: String,
+        #[source]
+        source: std::io::Error,
     },
     /// The ONNX file's sha256 differs from the card's.
     #[error("model {}: sha256 {found} differs from the card's {expected}", path.display())]
@@ -169,23 +180,27 @@ pub const MAX_ONNX_BYTES: u64 = 256 << 20;
 
 /// The whole of a regular file of at most `max` bytes (a symlink to `/dev/zero` or a huge
 /// file is refused before it is read into memory).
-fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, String> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    let meta = f.metadata().map_err(|e| e.to_string())?;
+fn read_bounded(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let f = std::fs::File::open(path)?;
+    let meta = f.metadata()?;
     if !meta.is_file() {
-        return Err("not a regular file".into());
+        return Err(Error::new(ErrorKind::InvalidInput, "not a regular file"));
     }
     if meta.len() > max {
-        return Err(format!("{} bytes, more than the {max} allowed", meta.len()));
+        return Err(Error::new(
+            ErrorKind::InvalidData,
+            format!("{} bytes, more than the {max} allowed", meta.len()),
+        ));
     }
     let mut bytes = Vec::with_capacity(meta.len() as usize);
     // take(): the file may grow between the metadata and the read.
-    f.take(max + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| e.to_string())?;
+    f.take(max + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > max {
-        return Err(format!("more than the {max} bytes allowed"));
+        return Err(Error::new(
+            ErrorKind::InvalidData,
+            format!("more than the {max} bytes allowed"),
+        ));
     }
     Ok(bytes)
 }
@@ -196,15 +211,20 @@ pub fn load_card(
     cumulant: Cumulant,
     schema: &FeatureSchema,
 ) -> Result<ModelCard, ModelError> {
-    let read_err = |reason: String| ModelError::CardRead {
+    let read_err = |source| ModelError::CardRead {
         path: card_path.to_path_buf(),
-        reason,
+        source,
     };
     let text = String::from_utf8(read_bounded(card_path, MAX_CARD_BYTES).map_err(read_err)?)
-        .map_err(|_| read_err("not UTF-8".into()))?;
-    let card: ModelCard = serde_json::from_str(&text).map_err(|e| ModelError::CardInvalid {
+        .map_err(|_| {
+            read_err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "not UTF-8",
+            ))
+        })?;
+    let card: ModelCard = serde_json::from_str(&text).map_err(|source| ModelError::CardJson {
         path: card_path.to_path_buf(),
-        reason: e.to_string(),
+        source,
     })?;
     if card.cumulant != cumulant {
         return Err(ModelError::WrongCumulant {
@@ -262,9 +282,9 @@ impl GvfModel {
             .unwrap_or_else(|| Path::new("."))
             .join(onnx_name);
         let bytes =
-            read_bounded(&onnx_path, MAX_ONNX_BYTES).map_err(|reason| ModelError::OnnxRead {
+            read_bounded(&onnx_path, MAX_ONNX_BYTES).map_err(|source| ModelError::OnnxRead {
                 path: onnx_path.clone(),
-                reason,
+                source,
             })?;
         let found = sha256_hex(&bytes);
         if found != card.onnx_sha256 {
@@ -540,12 +560,16 @@ mod tests {
     fn bounded_reads_refuse_devices_and_oversized_files() {
         assert!(read_bounded(Path::new("/dev/zero"), 1 << 20)
             .unwrap_err()
+            .to_string()
             .contains("regular file"));
         let dir = std::env::temp_dir().join(format!("gvf-model-read-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("big.card.json");
         std::fs::write(&p, vec![b' '; 2000]).unwrap();
-        assert!(read_bounded(&p, 1000).unwrap_err().contains("2000 bytes"));
+        assert!(read_bounded(&p, 1000)
+            .unwrap_err()
+            .to_string()
+            .contains("2000 bytes"));
         assert_eq!(read_bounded(&p, 2000).unwrap().len(), 2000);
         std::os::unix::fs::symlink("/dev/zero", dir.join("zero.onnx")).unwrap();
         assert!(read_bounded(&dir.join("zero.onnx"), 1 << 20).is_err());
