@@ -67,6 +67,10 @@ impl ConfigError {
                 message = format!("key `{key}`: {message}");
             }
         }
+        // Name the table too: `unknown field` alone does not say which section it was in.
+        if let Some(table) = table_of_line(text, line).filter(|t| !message.contains(t.as_str())) {
+            message = format!("in [{table}]: {message}");
+        }
         ConfigError::Parse {
             file: file.to_path_buf(),
             line,
@@ -74,6 +78,24 @@ impl ConfigError {
             message,
         }
     }
+}
+
+/// The table (`a.b` of a `[a.b]` or `[[a.b]]` header) that 1-based `line` of `text` is in;
+/// `None` before the first header.
+fn table_of_line(text: &str, line: usize) -> Option<String> {
+    text.lines()
+        .take(line)
+        .filter_map(|l| l.trim().strip_prefix('['))
+        .last()
+        .map(|h| {
+            h.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string()
+        })
+        .filter(|t| !t.is_empty())
 }
 
 /// The 1-based line where `field` (`a.b.key`) is set in `text`: the line `key = ...` inside the
@@ -122,6 +144,20 @@ mod tests {
         assert_eq!(locate_key(t, "perception.zones.tau_s"), Some(5));
         assert_eq!(locate_key(t, "sensors.id"), Some(7));
         assert_eq!(locate_key(t, "controller.beta2"), None);
+    }
+
+    #[test]
+    fn a_parse_error_names_the_table_it_is_in() {
+        let text = "[tick]\nrate_hz = 20.0\n\n[controller]\nbeta1 = 0.4\nbetta2 = 0.9\n";
+        let e = toml::from_str::<crate::config::Config>(text).unwrap_err();
+        let msg = ConfigError::parse(Path::new("c.toml"), text, &e).to_string();
+        assert!(msg.starts_with("c.toml:6:1: in [controller]: "), "{msg}");
+        assert!(msg.contains("betta2"), "{msg}");
+        assert_eq!(table_of_line("a = 1\n[x.y]\nb = 2\n", 1), None);
+        assert_eq!(
+            table_of_line("a = 1\n[[x.y]]\nb = 2\n", 3).as_deref(),
+            Some("x.y")
+        );
     }
 
     #[test]
