@@ -570,7 +570,7 @@ fn replay_never_overwrites_its_input_and_refuses_logs_it_cannot_replay() {
         let mut end = 0u64;
         for ev in r.by_ref() {
             let ev = ev.unwrap();
-            end += 28 + ev.channel.len() as u64 + ev.data.len() as u64;
+            end += (msg_types::log::HEADER_LEN + ev.channel.len() + ev.data.len()) as u64;
         }
         end
     };

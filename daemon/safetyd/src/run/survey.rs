@@ -6,15 +6,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use msg_types::log::{LogEvent, LogReader};
+use msg_types::log::{LogEvent, LogReader, HEADER_LEN};
 use msg_types::{AccCommand, LcmMessage};
 
 use crate::config::Config;
 use crate::error::DaemonError;
 use crate::input::{ChannelClass, InputCounters, InputDecoder};
-
-/// LCM event header length, bytes (sync word, event number, utime, two lengths).
-const HEADER_LEN: u64 = 28;
 
 /// Distinct channel names the survey keeps counts for; the rest are summed as "others".
 const MAX_CHANNELS: usize = 256;
@@ -190,7 +187,7 @@ pub fn survey(path: &Path, config: &Config) -> Result<Survey, DaemonError> {
             consumed += skipped - skipped_before;
             skipped_before = skipped;
         }
-        consumed += HEADER_LEN + ev.channel.len() as u64 + ev.data.len() as u64;
+        consumed += (HEADER_LEN + ev.channel.len() + ev.data.len()) as u64;
         s.events += 1;
         last_us = last_us.max(ev.utime);
         let known = s.channels.len();
