@@ -25,10 +25,23 @@ pub struct RearAlertParams {
     /// A higher level is raised only when the prediction has asked for it on consecutive ticks
     /// spanning at least this long, µs (0 = on the first such tick).
     pub raise_after_us: i64,
+    /// A rear vehicle closing faster than this (m/s) may hit; slower or none (the perception's
+    /// closing speed is 0 without a track) may not, unless the prediction is falling.
+    pub min_closing_mps: f32,
+    /// The prediction is falling when it is more than this below its highest value over the
+    /// last `falling_window_us`.
+    pub falling_by: f32,
+    /// Window of the falling test, µs (at most [`FALLING_CAPACITY`] ticks of it are kept).
+    pub falling_window_us: i64,
 }
 
+/// Ticks of prediction history kept for the falling test (1.6 s at 20 Hz; at higher tick rates
+/// the window is cut to the last this many ticks).
+pub const FALLING_CAPACITY: usize = 32;
+
 impl RearAlertParams {
-    /// Checks 0 ≤ danger ≤ caution ≤ 1, hysteresis in [0, 1), hold ≥ 0.
+    /// Checks 0 ≤ danger ≤ caution ≤ 1, hysteresis in [0, 1), hold ≥ 0, closing threshold
+    /// finite and ≥ 0, falling drop in (0, 1], falling window in (0, 2 s].
     pub fn validate(&self) -> Result<(), ParamError> {
         if !(0.0..=1.0).contains(&self.caution_below) {
             return Err(ParamError::new("caution_below", "must be in [0, 1]"));
@@ -50,6 +63,18 @@ impl RearAlertParams {
         }
         if !(0..=1_000_000).contains(&self.raise_after_us) {
             return Err(ParamError::new("raise_after_ms", "must be in [0, 1000]"));
+        }
+        if !(self.min_closing_mps.is_finite() && self.min_closing_mps >= 0.0) {
+            return Err(ParamError::new(
+                "min_closing_mps",
+                "must be finite and >= 0",
+            ));
+        }
+        if !(self.falling_by > 0.0 && self.falling_by <= 1.0) {
+            return Err(ParamError::new("falling_by", "must be in (0, 1]"));
+        }
+        if !(1..=2_000_000).contains(&self.falling_window_us) {
+            return Err(ParamError::new("falling_window_ms", "must be in (0, 2000]"));
         }
         Ok(())
     }
@@ -102,6 +127,11 @@ pub struct RearAlert {
     /// The run of ticks asking for more than `level`: its first tick and the lowest level
     /// asked for on any tick of it (what the run has confirmed).
     pending: Option<(i64, AlertLevel)>,
+    /// The last finite predictions with their times, a ring of `history_len` entries ending at
+    /// `history_next - 1`.
+    history: [(i64, f32); FALLING_CAPACITY],
+    history_next: usize,
+    history_len: usize,
 }
 
 impl RearAlert {
@@ -113,7 +143,30 @@ impl RearAlert {
             level: AlertLevel::None,
             since_us: i64::MIN,
             pending: None,
+            history: [(0, 0.0); FALLING_CAPACITY],
+            history_next: 0,
+            history_len: 0,
         })
+    }
+
+    /// True when `p` is more than `falling_by` below the highest prediction of the window.
+    fn falling(&self, now_us: i64, p: f32) -> bool {
+        let mut highest = f32::NEG_INFINITY;
+        for k in 0..self.history_len {
+            let i = (self.history_next + FALLING_CAPACITY - 1 - k) % FALLING_CAPACITY;
+            let (t_us, q) = self.history[i];
+            if now_us.saturating_sub(t_us) > self.params.falling_window_us {
+                break;
+            }
+            highest = highest.max(q);
+        }
+        highest - p > self.params.falling_by
+    }
+
+    fn remember(&mut self, now_us: i64, p: f32) {
+        self.history[self.history_next] = (now_us, p);
+        self.history_next = (self.history_next + 1) % FALLING_CAPACITY;
+        self.history_len = (self.history_len + 1).min(FALLING_CAPACITY);
     }
 
     /// The level the prediction alone asks for, with `margin` added to the thresholds.
@@ -132,7 +185,15 @@ impl RearAlert {
         let p = input.rear_prediction;
         let before = self.level;
         if p.is_finite() {
-            let raw = self.level_for(p, 0.0);
+            let coming =
+                input.closing_speed_mps > self.params.min_closing_mps || self.falling(now_us, p);
+            self.remember(now_us, p);
+            // Nothing coming: the prediction asks for no level.
+            let raw = if coming {
+                self.level_for(p, 0.0)
+            } else {
+                AlertLevel::None
+            };
             if raw > self.level {
                 let (first_us, asked) = match self.pending {
                     Some((first, lowest)) => (first, lowest.min(raw)),
@@ -151,7 +212,11 @@ impl RearAlert {
                 // Lower only past the hysteresis margin, and only after the hold time; lower to
                 // the level the margin-shifted thresholds give (so danger may step to caution).
                 let held_us = now_us.saturating_sub(self.since_us);
-                let with_margin = self.level_for(p, self.params.hysteresis);
+                let with_margin = if coming {
+                    self.level_for(p, self.params.hysteresis)
+                } else {
+                    AlertLevel::None
+                };
                 if held_us >= self.params.min_hold_us && with_margin < self.level {
                     self.level = with_margin;
                     self.since_us = now_us;
@@ -183,6 +248,9 @@ mod tests {
             hysteresis: 0.1,
             min_hold_us: 1_000_000,
             raise_after_us: 0,
+            min_closing_mps: 0.5,
+            falling_by: 0.1,
+            falling_window_us: 500_000,
         })
         .unwrap()
     }
@@ -195,14 +263,19 @@ mod tests {
         .unwrap()
     }
 
+    /// One tick with a rear vehicle closing at 3 m/s.
     fn step(a: &mut RearAlert, now_us: i64, p: f32) -> RearAlertOutput {
+        step_closing(a, now_us, p, 3.0)
+    }
+
+    fn step_closing(a: &mut RearAlert, now_us: i64, p: f32, closing_mps: f32) -> RearAlertOutput {
         let mut out = RearAlertOutput::default();
         a.process(
             now_us,
             &RearAlertInput {
                 rear_prediction: p,
                 rear_range_m: 7.5,
-                closing_speed_mps: 3.0,
+                closing_speed_mps: closing_mps,
             },
             &mut out,
         );
@@ -280,13 +353,99 @@ mod tests {
     }
 
     #[test]
+    fn a_car_stopped_close_behind_raises_nothing_and_a_raised_level_drops_after_the_hold() {
+        // Standing from the start with a low prediction (the box at d_min is occupied) and no
+        // closing (0.3 m/s is below the threshold): nothing is raised.
+        let mut a = alert();
+        for k in 0..200 {
+            let out = step_closing(&mut a, k * 50_000, 0.1, if k % 2 == 0 { 0.0 } else { 0.3 });
+            assert_eq!(out.level, AlertLevel::None, "tick {k}");
+        }
+        // A car closes (danger), then stops behind: the prediction stays low, but once the hold
+        // of 1 s is over the alert is none and stays none.
+        let mut a = alert();
+        assert_eq!(step(&mut a, 0, 0.1).level, AlertLevel::Danger);
+        for k in 1..20 {
+            let out = step_closing(&mut a, k * 50_000, 0.1, 0.0);
+            assert_eq!(out.level, AlertLevel::Danger, "tick {k}: held");
+        }
+        let out = step_closing(&mut a, 1_000_000, 0.1, 0.0);
+        assert_eq!(out.level, AlertLevel::None);
+        assert!(out.changed);
+        for k in 21..200 {
+            assert_eq!(
+                step_closing(&mut a, k * 50_000, 0.1, 0.0).level,
+                AlertLevel::None
+            );
+        }
+        // It starts again towards the ego: danger at once.
+        assert_eq!(step(&mut a, 10_000_000, 0.1).level, AlertLevel::Danger);
+    }
+
+    #[test]
+    fn a_closing_car_keeps_danger_past_the_hold() {
+        let mut a = alert();
+        assert_eq!(step(&mut a, 0, 0.9).level, AlertLevel::None);
+        assert_eq!(step(&mut a, 50_000, 0.1).level, AlertLevel::Danger);
+        for k in 2..200 {
+            assert_eq!(
+                step(&mut a, k * 50_000, 0.1).level,
+                AlertLevel::Danger,
+                "tick {k}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_falling_prediction_raises_without_a_closing_speed() {
+        // No confirmed track yet (closing 0), but the prediction falls 0.2 a tick.
+        let mut a = alert();
+        let levels: Vec<AlertLevel> = [0.9, 0.7, 0.5, 0.3, 0.1]
+            .iter()
+            .enumerate()
+            .map(|(k, &p)| step_closing(&mut a, k as i64 * 50_000, p, 0.0).level)
+            .collect();
+        use AlertLevel::*;
+        assert_eq!(levels, [None, None, Caution, Caution, Danger]);
+        // It stops falling: 0.5 s after its highest value of 0.3 it no longer counts, and the
+        // level drops once the hold of 1 s since danger (at 0.2 s) is over.
+        for k in 5..24 {
+            assert_eq!(
+                step_closing(&mut a, k * 50_000, 0.1, 0.0).level,
+                Danger,
+                "tick {k}"
+            );
+        }
+        assert_eq!(step_closing(&mut a, 1_200_000, 0.1, 0.0).level, None);
+    }
+
+    #[test]
+    fn a_slow_drift_is_not_falling() {
+        // 0.005 a tick is 0.05 per 0.5 s window, below the 0.1 asked for.
+        let mut a = alert();
+        for k in 0..170 {
+            let p = 0.9 - 0.005 * k as f32;
+            assert_eq!(
+                step_closing(&mut a, k * 50_000, p, 0.0).level,
+                AlertLevel::None,
+                "{p}"
+            );
+        }
+        // At 1 kHz the ring keeps the last 32 ms only; a fast fall is still seen within them.
+        let mut a = alert();
+        let mut level = AlertLevel::None;
+        for k in 0..40 {
+            level = step_closing(&mut a, k * 1_000, 0.9 - 0.01 * k as f32, 0.0).level;
+        }
+        assert_eq!(level, AlertLevel::Caution);
+    }
+
+    #[test]
     fn validation() {
         let bad = RearAlertParams {
             caution_below: 0.3,
             danger_below: 0.6,
-            hysteresis: 0.1,
-            min_hold_us: 0,
-            raise_after_us: 0,
+            ..alert().params
         };
         assert_eq!(bad.validate().unwrap_err().field, "danger_below");
         let bad = RearAlertParams {
@@ -294,5 +453,30 @@ mod tests {
             ..alert().params
         };
         assert_eq!(bad.validate().unwrap_err().field, "raise_after_ms");
+        for (bad, field) in [
+            (
+                RearAlertParams {
+                    min_closing_mps: -0.1,
+                    ..alert().params
+                },
+                "min_closing_mps",
+            ),
+            (
+                RearAlertParams {
+                    falling_by: 0.0,
+                    ..alert().params
+                },
+                "falling_by",
+            ),
+            (
+                RearAlertParams {
+                    falling_window_us: 0,
+                    ..alert().params
+                },
+                "falling_window_ms",
+            ),
+        ] {
+            assert_eq!(bad.validate().unwrap_err().field, field);
+        }
     }
 }

@@ -44,6 +44,14 @@ pub struct RearAlertConfig {
     /// A level is raised only after the prediction asked for it on consecutive ticks spanning
     /// this long, ms (0 = at once; 50 = two ticks at 20 Hz).
     pub raise_after_ms: f64,
+    /// A level is raised or kept past its hold only while a tracked rear vehicle closes faster
+    /// than this, m/s, or the prediction is falling: a car stopped close behind cannot hit.
+    pub min_closing_mps: f32,
+    /// The prediction is falling when it is more than this below its highest value over the
+    /// last `falling_window_ms`.
+    pub falling_by: f32,
+    /// Window of the falling test, ms, (0, 2000].
+    pub falling_window_ms: f64,
     /// Which prediction horizon the alert uses.
     pub gamma: f32,
 }
@@ -85,6 +93,9 @@ impl Default for RearAlertConfig {
             hysteresis: 0.1,
             min_hold_ms: 3000.0,
             raise_after_ms: 50.0,
+            min_closing_mps: 0.5,
+            falling_by: 0.1,
+            falling_window_ms: 500.0,
             gamma: GAMMAS[GAMMAS.len() - 1],
         }
     }
@@ -135,6 +146,9 @@ impl RearAlertConfig {
             hysteresis: self.hysteresis,
             min_hold_us: (self.min_hold_ms * 1e3).round() as i64,
             raise_after_us: (self.raise_after_ms * 1e3).round() as i64,
+            min_closing_mps: self.min_closing_mps,
+            falling_by: self.falling_by,
+            falling_window_us: (self.falling_window_ms * 1e3).round() as i64,
         }
     }
 
@@ -142,6 +156,7 @@ impl RearAlertConfig {
         for (field, v) in [
             ("rear_alert.min_hold_ms", self.min_hold_ms),
             ("rear_alert.raise_after_ms", self.raise_after_ms),
+            ("rear_alert.falling_window_ms", self.falling_window_ms),
         ] {
             if !v.is_finite() {
                 return Invalid::field(field, format!("{v} must be finite"));

@@ -250,6 +250,33 @@ mod tests {
     }
 
     #[test]
+    fn rear_alert_threat_rule_is_checked() {
+        let p = Config::default().rear_alert_params();
+        assert_eq!(
+            (p.min_closing_mps, p.falling_by, p.falling_window_us),
+            (0.5, 0.1, 500_000)
+        );
+        for bad_ms in [0.0, 2000.5, f64::NAN] {
+            let mut c = Config::default();
+            c.rear_alert.falling_window_ms = bad_ms;
+            assert_eq!(
+                c.validate().unwrap_err().field,
+                "rear_alert.falling_window_ms",
+                "{bad_ms}"
+            );
+        }
+        let mut c = Config::default();
+        c.rear_alert.min_closing_mps = f32::NAN;
+        assert_eq!(
+            c.validate().unwrap_err().field,
+            "rear_alert.min_closing_mps"
+        );
+        c.rear_alert.min_closing_mps = 0.5;
+        c.rear_alert.falling_by = 1.5;
+        assert_eq!(c.validate().unwrap_err().field, "rear_alert.falling_by");
+    }
+
+    #[test]
     fn partial_config_keeps_defaults() {
         let c = Config::from_toml("[controller]\nbeta1 = 0.3\n", Path::new("x.toml")).unwrap();
         assert_eq!(c.controller.beta1, 0.3);
