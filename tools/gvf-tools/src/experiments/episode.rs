@@ -124,7 +124,7 @@ pub fn run_episode(
             accel_mps2: ego.accel_mps2 as f32,
         };
         features.process(&perc, &ego_in, applied as f32, &mut feats);
-        let mut rear_alert = false;
+        let (mut rear_alert, mut rear_danger) = (false, false);
         let (mut front_prediction, mut rear_prediction) = (f64::NAN, f64::NAN);
         if let Some(p) = predictor.as_deref_mut() {
             p.set_state(&feats);
@@ -146,6 +146,7 @@ pub fn run_episode(
                 &mut alert_out,
             );
             rear_alert = alert_out.level >= AlertLevel::Caution;
+            rear_danger = alert_out.level == AlertLevel::Danger;
         }
         let obs = Observation {
             ego_speed_mps: ego.speed_mps,
@@ -176,6 +177,7 @@ pub fn run_episode(
             lead,
             rear: truth.rear.map(|r| (r.gap_m, r.speed_mps)),
             rear_alert,
+            rear_danger,
             predictions: out.cost.predictions,
             model_rows: out.cost.model_rows,
             compute_us,

@@ -1,7 +1,7 @@
 //! Per-episode metrics from the simulator's ground truth: collision, minimum
 //! gap, time inside the front safety zone, maximum deceleration, RMS jerk,
 //! stop distance, prediction counts, controller compute time; rear-warning
-//! lead times and false rear warnings.
+//! lead times, false rear warnings and danger while nothing closes from behind.
 
 /// Front/rear zone length h = d_min + τ·v (paper eq. 2).
 pub const TAU_S: f64 = 3.0;
@@ -26,6 +26,8 @@ pub struct TickSample {
     pub rear: Option<(f64, f64)>,
     /// Rear alert at caution or above.
     pub rear_alert: bool,
+    /// Rear alert at danger.
+    pub rear_danger: bool,
     pub predictions: usize,
     pub model_rows: usize,
     pub compute_us: f64,
@@ -53,6 +55,15 @@ pub struct EpisodeMetrics {
     pub rear_lead_times_s: Vec<f64>,
     pub false_warnings: u32,
     pub alert_onsets: u32,
+    /// Ticks on which nothing closed from behind (no rear vehicle, or the truth's rear vehicle
+    /// no faster than the ego), and how many of them had the rear alert at danger.
+    pub nothing_closes_ticks: u32,
+    pub danger_while_nothing_closes_ticks: u32,
+}
+
+/// True when no rear vehicle is there or it is no faster than the ego (truth).
+fn nothing_closes(s: &TickSample) -> bool {
+    s.rear.is_none_or(|(_, v)| v - s.ego_speed_mps <= 0.0)
 }
 
 fn rear_in_zone(s: &TickSample) -> bool {
@@ -89,6 +100,10 @@ pub fn summarise(
             }
         }
         m.max_decel_mps2 = m.max_decel_mps2.max(-s.ego_accel_mps2);
+        if nothing_closes(s) {
+            m.nothing_closes_ticks += 1;
+            m.danger_while_nothing_closes_ticks += u32::from(s.rear_danger);
+        }
         if i > 0 {
             let j = (s.ego_accel_mps2 - samples[i - 1].ego_accel_mps2) / dt_s;
             jerk_sq += j * j;
@@ -170,6 +185,7 @@ mod tests {
             lead,
             rear: None,
             rear_alert: false,
+            rear_danger: false,
             predictions: 21,
             model_rows: 42,
             compute_us: 10.0,
@@ -237,5 +253,25 @@ mod tests {
         let m = summarise(&s, dt, None);
         assert_eq!(m.false_warnings, 1);
         assert!(m.rear_lead_times_s.is_empty());
+    }
+
+    #[test]
+    fn danger_while_nothing_closes() {
+        // Ego at 20 m/s. Ticks 0–3: no rear vehicle; 4–7: one at 20 m/s (not closing);
+        // 8–11: one at 25 m/s (closing). Danger on ticks 2, 5, 9 and 10.
+        let mut s: Vec<TickSample> = (0..12)
+            .map(|i| sample(i as f64 * 0.05, 20.0, 0.0, None))
+            .collect();
+        for (i, x) in s.iter_mut().enumerate() {
+            x.rear = match i {
+                0..=3 => None,
+                4..=7 => Some((10.0, 20.0)),
+                _ => Some((10.0, 25.0)),
+            };
+            x.rear_danger = matches!(i, 2 | 5 | 9 | 10);
+        }
+        let m = summarise(&s, 0.05, None);
+        assert_eq!(m.nothing_closes_ticks, 8);
+        assert_eq!(m.danger_while_nothing_closes_ticks, 2);
     }
 }

@@ -40,14 +40,14 @@ pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> Result<()> {
         "case,group,scenario,ego_kmh,lead_decel_mps2,rear_driver,controller,seed,collision,\
 min_gap_m,front_zone_time_s,max_decel_mps2,rms_jerk_mps3,stop_gap_m,standing_gap_m,predictions_per_step,\
 model_rows_per_step,compute_us_mean,compute_us_p99,rear_events,rear_events_warned_1p5s,\
-alert_onsets,false_warnings,duration_s\n",
+alert_onsets,false_warnings,nothing_closes_ticks,danger_while_nothing_closes_ticks,duration_s\n",
     );
     for r in records {
         let m = &r.metrics;
         let warned = m.rear_lead_times_s.iter().filter(|&&t| t >= 1.5).count();
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.case.id,
             r.case.group.name(),
             r.case.scenario,
@@ -71,6 +71,8 @@ alert_onsets,false_warnings,duration_s\n",
             warned,
             m.alert_onsets,
             m.false_warnings,
+            m.nothing_closes_ticks,
+            m.danger_while_nothing_closes_ticks,
             f(m.duration_s),
         )?;
     }
@@ -220,15 +222,29 @@ pub struct RearSummary {
     pub median_lead_s: f64,
     pub false_warnings: u32,
     pub hours: f64,
+    /// Ticks of every group with nothing closing from behind, and those with the alert at danger.
+    pub nothing_closes_ticks: u64,
+    pub danger_while_nothing_closes_ticks: u64,
 }
 
-/// Rear summary over all episodes driven by `kind`: events from every
-/// group, false warnings from the stop-and-go and random drives.
+impl RearSummary {
+    /// Share of the nothing-closes ticks with the alert at danger, %.
+    pub fn danger_while_nothing_closes_pct(&self) -> f64 {
+        100.0 * self.danger_while_nothing_closes_ticks as f64
+            / self.nothing_closes_ticks.max(1) as f64
+    }
+}
+
+/// Rear summary over all episodes driven by `kind`: events and danger while
+/// nothing closes from every group, false warnings from the stop-and-go and random drives.
 pub fn rear_summary(records: &[EpisodeRecord], kind: ControllerKind) -> RearSummary {
     let mut s = RearSummary::default();
     let mut leads = Vec::new();
     for r in records.iter().filter(|r| r.controller == kind) {
         leads.extend(r.metrics.rear_lead_times_s.iter().copied());
+        s.nothing_closes_ticks += u64::from(r.metrics.nothing_closes_ticks);
+        s.danger_while_nothing_closes_ticks +=
+            u64::from(r.metrics.danger_while_nothing_closes_ticks);
         if r.case.group == CaseGroup::FalseWarning {
             s.false_warnings += r.metrics.false_warnings;
             s.hours += r.metrics.duration_s / 3600.0;
@@ -382,13 +398,13 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             s,
             "\n## Rear alert (the daemon's alert on the rear GVF, whichever controller drives)\n"
         )?;
-        writeln!(s, "| driving controller | rear-danger events | warned ≥ 1.5 s ahead | missed | median lead s | false warnings | simulated h (stop-and-go + random) | false warnings / h |")?;
-        writeln!(s, "|---|---|---|---|---|---|---|---|")?;
+        writeln!(s, "| driving controller | rear-danger events | warned ≥ 1.5 s ahead | missed | median lead s | false warnings | simulated h (stop-and-go + random) | false warnings / h | danger while nothing closes (ticks) |")?;
+        writeln!(s, "|---|---|---|---|---|---|---|---|---|")?;
         for k in &gvf_kinds {
             let r = rear_summary(records, *k);
             writeln!(
                 s,
-                "| {} | {} | {} ({:.0}%) | {} | {:.2} | {} | {:.2} | {:.2} |",
+                "| {} | {} | {} ({:.0}%) | {} | {:.2} | {} | {:.2} | {:.2} | {:.2}% ({} of {}) |",
                 k.name(),
                 r.events,
                 r.warned_1p5s,
@@ -397,7 +413,10 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
                 r.median_lead_s,
                 r.false_warnings,
                 r.hours,
-                r.false_warnings as f64 / r.hours.max(1e-9)
+                r.false_warnings as f64 / r.hours.max(1e-9),
+                r.danger_while_nothing_closes_pct(),
+                r.danger_while_nothing_closes_ticks,
+                r.nothing_closes_ticks
             )?;
         }
     }
