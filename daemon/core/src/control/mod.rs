@@ -12,7 +12,9 @@ pub mod rule_controller;
 pub mod status;
 pub mod supervisor;
 
-pub use rear_alert::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams};
+pub use rear_alert::{
+    AlertLevel, AlertRule, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams,
+};
 pub use rule_controller::{
     ControlMode, ControllerInput, ControllerOutput, RuleController, RuleControllerParams,
 };

@@ -8,6 +8,13 @@
 //! least `min_hold_us`. An invalid (non-finite) prediction holds the level (the supervisor reports
 //! the model fault) and breaks a run of ticks asking for a higher one. The alert carries the
 //! rear range and closing speed.
+//!
+//! Under [`AlertRule::Threat`] the prediction's level is capped by what can actually hit:
+//! danger only while a rear vehicle closes faster than `min_closing_mps` (and danger drops to
+//! caution on the first tick it does not), caution only while a tracked rear vehicle moves
+//! faster than `min_rear_speed_mps` or the prediction is falling; with neither, a held caution
+//! drops once its hold is over. A car standing close behind a standing ego occupies the rear
+//! box (the cumulant is the paper's) but raises nothing.
 
 use super::ParamError;
 
@@ -25,14 +32,31 @@ pub struct RearAlertParams {
     /// A higher level is raised only when the prediction has asked for it on consecutive ticks
     /// spanning at least this long, µs (0 = on the first such tick).
     pub raise_after_us: i64,
-    /// A rear vehicle closing faster than this (m/s) may hit; slower or none (the perception's
-    /// closing speed is 0 without a track) may not, unless the prediction is falling.
+    /// Which levels the prediction alone may raise.
+    pub rule: AlertRule,
+    /// Danger needs a rear vehicle closing faster than this, m/s (the perception's closing speed
+    /// is 0 without a track). Threat rule only.
     pub min_closing_mps: f32,
+    /// Caution without a closing vehicle needs a tracked rear vehicle moving faster than this
+    /// (ego speed plus closing speed), m/s, or a falling prediction. Threat rule only.
+    pub min_rear_speed_mps: f32,
     /// The prediction is falling when it is more than this below its highest value over the
     /// last `falling_window_us`.
     pub falling_by: f32,
     /// Window of the falling test, µs (at most [`FALLING_CAPACITY`] ticks of it are kept).
     pub falling_window_us: i64,
+}
+
+/// What may raise the alert.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AlertRule {
+    /// The prediction alone, as in the paper: the level follows the rear box's predicted
+    /// occupancy, also for a car standing close behind a standing ego.
+    Prediction,
+    /// The prediction, capped by what can hit: danger while a rear vehicle closes, caution
+    /// while one moves behind or the prediction falls.
+    #[default]
+    Threat,
 }
 
 /// Ticks of prediction history kept for the falling test (1.6 s at 20 Hz; at higher tick rates
@@ -70,6 +94,12 @@ impl RearAlertParams {
                 "must be finite and >= 0",
             ));
         }
+        if !(self.min_rear_speed_mps.is_finite() && self.min_rear_speed_mps >= 0.0) {
+            return Err(ParamError::new(
+                "min_rear_speed_mps",
+                "must be finite and >= 0",
+            ));
+        }
         if !(self.falling_by > 0.0 && self.falling_by <= 1.0) {
             return Err(ParamError::new("falling_by", "must be in (0, 1]"));
         }
@@ -101,6 +131,8 @@ pub struct RearAlertInput {
     pub rear_range_m: f32,
     /// Rear vehicle speed minus ego speed, m/s, positive = closing.
     pub closing_speed_mps: f32,
+    /// Ego speed, m/s (0 when not known).
+    pub ego_speed_mps: f32,
 }
 
 /// One tick's output.
@@ -169,6 +201,24 @@ impl RearAlert {
         self.history_len = (self.history_len + 1).min(FALLING_CAPACITY);
     }
 
+    /// The highest level this tick's threat allows.
+    fn cap(&self, now_us: i64, p: f32, input: &RearAlertInput) -> AlertLevel {
+        if self.params.rule == AlertRule::Prediction {
+            return AlertLevel::Danger;
+        }
+        let closing = input.closing_speed_mps;
+        if closing > self.params.min_closing_mps {
+            return AlertLevel::Danger;
+        }
+        let tracked = input.rear_range_m >= 0.0;
+        let rear_speed_mps = input.ego_speed_mps + closing;
+        if (tracked && rear_speed_mps > self.params.min_rear_speed_mps) || self.falling(now_us, p) {
+            AlertLevel::Caution
+        } else {
+            AlertLevel::None
+        }
+    }
+
     /// The level the prediction alone asks for, with `margin` added to the thresholds.
     fn level_for(&self, p: f32, margin: f32) -> AlertLevel {
         if p < self.params.danger_below + margin {
@@ -185,15 +235,9 @@ impl RearAlert {
         let p = input.rear_prediction;
         let before = self.level;
         if p.is_finite() {
-            let coming =
-                input.closing_speed_mps > self.params.min_closing_mps || self.falling(now_us, p);
+            let cap = self.cap(now_us, p, input);
             self.remember(now_us, p);
-            // Nothing coming: the prediction asks for no level.
-            let raw = if coming {
-                self.level_for(p, 0.0)
-            } else {
-                AlertLevel::None
-            };
+            let raw = self.level_for(p, 0.0).min(cap);
             if raw > self.level {
                 let (first_us, asked) = match self.pending {
                     Some((first, lowest)) => (first, lowest.min(raw)),
@@ -212,13 +256,18 @@ impl RearAlert {
                 // Lower only past the hysteresis margin, and only after the hold time; lower to
                 // the level the margin-shifted thresholds give (so danger may step to caution).
                 let held_us = now_us.saturating_sub(self.since_us);
-                let with_margin = if coming {
-                    self.level_for(p, self.params.hysteresis)
-                } else {
-                    AlertLevel::None
-                };
+                let with_margin = self.level_for(p, self.params.hysteresis).min(cap);
+                let mut next = self.level;
                 if held_us >= self.params.min_hold_us && with_margin < self.level {
-                    self.level = with_margin;
+                    next = with_margin;
+                }
+                // Danger is never held without a threat: it steps down to caution at once (and
+                // the caution is held from here).
+                if next == AlertLevel::Danger && cap < AlertLevel::Danger {
+                    next = AlertLevel::Caution;
+                }
+                if next != self.level {
+                    self.level = next;
                     self.since_us = now_us;
                 }
             } else {
@@ -248,7 +297,9 @@ mod tests {
             hysteresis: 0.1,
             min_hold_us: 1_000_000,
             raise_after_us: 0,
+            rule: AlertRule::Threat,
             min_closing_mps: 0.5,
+            min_rear_speed_mps: 2.0,
             falling_by: 0.1,
             falling_window_us: 500_000,
         })
@@ -263,19 +314,32 @@ mod tests {
         .unwrap()
     }
 
-    /// One tick with a rear vehicle closing at 3 m/s.
+    /// One tick with a rear vehicle 7.5 m behind closing at 3 m/s on a standing ego.
     fn step(a: &mut RearAlert, now_us: i64, p: f32) -> RearAlertOutput {
         step_closing(a, now_us, p, 3.0)
     }
 
+    /// One tick with a rear vehicle 7.5 m behind closing at `closing_mps` on a standing ego.
     fn step_closing(a: &mut RearAlert, now_us: i64, p: f32, closing_mps: f32) -> RearAlertOutput {
+        step_moving(a, now_us, p, closing_mps, 0.0, 7.5)
+    }
+
+    fn step_moving(
+        a: &mut RearAlert,
+        now_us: i64,
+        p: f32,
+        closing_mps: f32,
+        ego_speed_mps: f32,
+        rear_range_m: f32,
+    ) -> RearAlertOutput {
         let mut out = RearAlertOutput::default();
         a.process(
             now_us,
             &RearAlertInput {
                 rear_prediction: p,
-                rear_range_m: 7.5,
+                rear_range_m,
                 closing_speed_mps: closing_mps,
+                ego_speed_mps,
             },
             &mut out,
         );
@@ -353,7 +417,7 @@ mod tests {
     }
 
     #[test]
-    fn a_car_stopped_close_behind_raises_nothing_and_a_raised_level_drops_after_the_hold() {
+    fn a_car_stopped_close_behind_raises_nothing_and_danger_needs_a_closing_car() {
         // Standing from the start with a low prediction (the box at d_min is occupied) and no
         // closing (0.3 m/s is below the threshold): nothing is raised.
         let mut a = alert();
@@ -361,18 +425,21 @@ mod tests {
             let out = step_closing(&mut a, k * 50_000, 0.1, if k % 2 == 0 { 0.0 } else { 0.3 });
             assert_eq!(out.level, AlertLevel::None, "tick {k}");
         }
-        // A car closes (danger), then stops behind: the prediction stays low, but once the hold
-        // of 1 s is over the alert is none and stays none.
+        // A car closes (danger), then stops behind: danger steps down to caution on the first
+        // tick without closing; the caution is held 1 s from there and then drops.
         let mut a = alert();
         assert_eq!(step(&mut a, 0, 0.1).level, AlertLevel::Danger);
-        for k in 1..20 {
+        let out = step_closing(&mut a, 50_000, 0.1, 0.0);
+        assert_eq!(out.level, AlertLevel::Caution);
+        assert!(out.changed);
+        for k in 2..21 {
             let out = step_closing(&mut a, k * 50_000, 0.1, 0.0);
-            assert_eq!(out.level, AlertLevel::Danger, "tick {k}: held");
+            assert_eq!(out.level, AlertLevel::Caution, "tick {k}: held");
         }
-        let out = step_closing(&mut a, 1_000_000, 0.1, 0.0);
+        let out = step_closing(&mut a, 1_050_000, 0.1, 0.0);
         assert_eq!(out.level, AlertLevel::None);
         assert!(out.changed);
-        for k in 21..200 {
+        for k in 22..200 {
             assert_eq!(
                 step_closing(&mut a, k * 50_000, 0.1, 0.0).level,
                 AlertLevel::None
@@ -380,6 +447,53 @@ mod tests {
         }
         // It starts again towards the ego: danger at once.
         assert_eq!(step(&mut a, 10_000_000, 0.1).level, AlertLevel::Danger);
+    }
+
+    #[test]
+    fn a_tailgater_at_speed_keeps_caution_but_not_danger() {
+        // Ego at 20 m/s, a car 10 m behind at the same speed: the rear box is occupied, nothing
+        // closes. Caution (it would hit if the ego braked), never danger.
+        let mut a = alert();
+        for k in 0..200 {
+            let out = step_moving(&mut a, k * 50_000, 0.1, 0.0, 20.0, 10.0);
+            assert_eq!(out.level, AlertLevel::Caution, "tick {k}");
+        }
+        // The ego brakes: the car closes, danger at once.
+        let out = step_moving(&mut a, 10_000_000, 0.1, 4.0, 18.0, 9.0);
+        assert_eq!(out.level, AlertLevel::Danger);
+        // Untracked (range negative): speed alone does not keep a caution past its hold.
+        let mut a = alert();
+        assert_eq!(step(&mut a, 0, 0.5).level, AlertLevel::Caution);
+        for k in 1..40 {
+            let level = step_moving(&mut a, k * 50_000, 0.5, 0.0, 20.0, -1.0).level;
+            let want = if k < 20 {
+                AlertLevel::Caution
+            } else {
+                AlertLevel::None
+            };
+            assert_eq!(level, want, "tick {k}");
+        }
+        // Below min_rear_speed_mps (a queue creeping at 1.5 m/s) raises nothing.
+        let mut a = alert();
+        for k in 0..50 {
+            let out = step_moving(&mut a, k * 50_000, 0.1, 0.0, 1.5, 3.0);
+            assert_eq!(out.level, AlertLevel::None, "tick {k}");
+        }
+    }
+
+    #[test]
+    fn the_prediction_rule_is_the_paper_alert() {
+        // The same standing case as above: under the prediction rule the occupied box is danger
+        // and stays danger.
+        let mut a = RearAlert::new(RearAlertParams {
+            rule: AlertRule::Prediction,
+            ..alert().params
+        })
+        .unwrap();
+        for k in 0..200 {
+            let out = step_closing(&mut a, k * 50_000, 0.1, 0.0);
+            assert_eq!(out.level, AlertLevel::Danger, "tick {k}");
+        }
     }
 
     #[test]
@@ -406,17 +520,18 @@ mod tests {
             .map(|(k, &p)| step_closing(&mut a, k as i64 * 50_000, p, 0.0).level)
             .collect();
         use AlertLevel::*;
-        assert_eq!(levels, [None, None, Caution, Caution, Danger]);
+        // A falling prediction alone gives caution; danger needs a closing car.
+        assert_eq!(levels, [None, None, Caution, Caution, Caution]);
         // It stops falling: 0.5 s after its highest value of 0.3 it no longer counts, and the
-        // level drops once the hold of 1 s since danger (at 0.2 s) is over.
-        for k in 5..24 {
+        // level drops once the hold of 1 s since caution (at 0.1 s) is over.
+        for k in 5..22 {
             assert_eq!(
                 step_closing(&mut a, k * 50_000, 0.1, 0.0).level,
-                Danger,
+                Caution,
                 "tick {k}"
             );
         }
-        assert_eq!(step_closing(&mut a, 1_200_000, 0.1, 0.0).level, None);
+        assert_eq!(step_closing(&mut a, 1_100_000, 0.1, 0.0).level, None);
     }
 
     #[test]
@@ -460,6 +575,13 @@ mod tests {
                     ..alert().params
                 },
                 "min_closing_mps",
+            ),
+            (
+                RearAlertParams {
+                    min_rear_speed_mps: f32::NAN,
+                    ..alert().params
+                },
+                "min_rear_speed_mps",
             ),
             (
                 RearAlertParams {

@@ -1,7 +1,7 @@
 //! `[controller]`, `[rear_alert]` and `[fail_safe]`: the rule controller, the rear-collision
 //! alert and the fail-safe supervisor, and their conversion to `gvf_core`'s parameters.
 
-use gvf_core::control::{RearAlertParams, RuleControllerParams, SupervisorParams};
+use gvf_core::control::{AlertRule, RearAlertParams, RuleControllerParams, SupervisorParams};
 use gvf_core::GAMMAS;
 use serde::{Deserialize, Serialize};
 
@@ -37,16 +37,20 @@ pub struct RearAlertConfig {
     pub danger_below: f32,
     /// Margin above a threshold to lower the level.
     pub hysteresis: f32,
-    /// Minimum hold time of a raised level, ms. 3 s keeps a caution up while a rear car that
-    /// stopped close behind stands and then starts again (its zone shrinks to d_min and grows
-    /// back); with 1 s the alert dropped in between and rose again too late for the re-entry.
+    /// Minimum hold time of a raised level, ms. Under the threat rule danger is not held
+    /// without a closing car (it steps down to caution, and the caution is held).
     pub min_hold_ms: f64,
     /// A level is raised only after the prediction asked for it on consecutive ticks spanning
     /// this long, ms (0 = at once; 50 = two ticks at 20 Hz).
     pub raise_after_ms: f64,
-    /// A level is raised or kept past its hold only while a tracked rear vehicle closes faster
-    /// than this, m/s, or the prediction is falling: a car stopped close behind cannot hit.
+    /// What may raise a level: `threat` (the prediction, capped by what can hit) or
+    /// `prediction` (the prediction alone, as in the paper).
+    pub rule: RearAlertRule,
+    /// Threat rule: danger only while a rear vehicle closes faster than this, m/s.
     pub min_closing_mps: f32,
+    /// Threat rule: caution without a closing car only while a tracked rear vehicle moves faster
+    /// than this, m/s, or the prediction is falling: a car standing close behind cannot hit.
+    pub min_rear_speed_mps: f32,
     /// The prediction is falling when it is more than this below its highest value over the
     /// last `falling_window_ms`.
     pub falling_by: f32,
@@ -54,6 +58,16 @@ pub struct RearAlertConfig {
     pub falling_window_ms: f64,
     /// Which prediction horizon the alert uses.
     pub gamma: f32,
+}
+
+/// `rear_alert.rule`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RearAlertRule {
+    /// The prediction, capped by what can hit (the default).
+    Threat,
+    /// The prediction alone (the paper's alert).
+    Prediction,
 }
 
 /// `[fail_safe]`
@@ -93,7 +107,9 @@ impl Default for RearAlertConfig {
             hysteresis: 0.1,
             min_hold_ms: 3000.0,
             raise_after_ms: 50.0,
+            rule: RearAlertRule::Threat,
             min_closing_mps: 0.5,
+            min_rear_speed_mps: 2.0,
             falling_by: 0.1,
             falling_window_ms: 500.0,
             gamma: GAMMAS[GAMMAS.len() - 1],
@@ -146,7 +162,12 @@ impl RearAlertConfig {
             hysteresis: self.hysteresis,
             min_hold_us: (self.min_hold_ms * 1e3).round() as i64,
             raise_after_us: (self.raise_after_ms * 1e3).round() as i64,
+            rule: match self.rule {
+                RearAlertRule::Threat => AlertRule::Threat,
+                RearAlertRule::Prediction => AlertRule::Prediction,
+            },
             min_closing_mps: self.min_closing_mps,
+            min_rear_speed_mps: self.min_rear_speed_mps,
             falling_by: self.falling_by,
             falling_window_us: (self.falling_window_ms * 1e3).round() as i64,
         }

@@ -21,7 +21,7 @@ use gvf_core::{PerceptionParams, GAMMAS};
 use serde::{Deserialize, Serialize};
 
 pub use bus::BusConfig;
-pub use control::{ControllerConfig, FailSafeConfig, RearAlertConfig};
+pub use control::{ControllerConfig, FailSafeConfig, RearAlertConfig, RearAlertRule};
 pub use data_dir::{data_dir, project_root, DataDir, DataDirSource, DATA_DIR_ENV};
 pub use error::ConfigError;
 pub use load::{load, print_config, resolved_defaults};
@@ -179,6 +179,7 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use gvf_core::control::AlertRule;
 
     #[test]
     fn channel_names_with_regex_characters_are_refused() {
@@ -274,6 +275,24 @@ mod tests {
         c.rear_alert.min_closing_mps = 0.5;
         c.rear_alert.falling_by = 1.5;
         assert_eq!(c.validate().unwrap_err().field, "rear_alert.falling_by");
+        c.rear_alert.falling_by = 0.1;
+        c.rear_alert.min_rear_speed_mps = -1.0;
+        assert_eq!(
+            c.validate().unwrap_err().field,
+            "rear_alert.min_rear_speed_mps"
+        );
+        // The rule is named in TOML; a misspelt one is refused.
+        let c = Config::from_toml("[rear_alert]\nrule = \"prediction\"\n", Path::new("x.toml"))
+            .unwrap();
+        assert_eq!(c.rear_alert_params().rule, AlertRule::Prediction);
+        assert_eq!(
+            Config::default().rear_alert_params().rule,
+            AlertRule::Threat
+        );
+        let e = Config::from_toml("[rear_alert]\nrule = \"paper\"\n", Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rule"), "{e}");
     }
 
     #[test]

@@ -9,7 +9,7 @@ use gvf_train::card::{export_layers, CardInputs};
 use gvf_train::net::LayerWeights;
 use msg_types::{AccCommand, EgoState, LcmMessage, PointCloud, RearAlert, SafetyState};
 
-use crate::config::Config;
+use crate::config::{Config, RearAlertRule};
 use crate::input::{InputCounters, InputDecoder};
 use crate::model::init_onnxruntime;
 use crate::model::InferenceEngine;
@@ -403,19 +403,35 @@ fn rear_alert_raises_caution_then_danger_and_holds() {
         matches!((first_caution, first_danger), (Some(c), Some(d)) if c < d),
         "{levels:?}"
     );
-    // The rear vehicle drops back far at once: danger is held for min_hold (3 s = 60 ticks).
+    // The rear vehicle drops back far at once and no longer closes. The tracker coasts the
+    // closing track for a few ticks (danger stays while it does); on the first tick without a
+    // closing car danger steps down to caution (the threat rule holds danger only while a car
+    // closes), and the caution is held for min_hold (3 s = 60 ticks).
     let hold_ticks = (Config::default().rear_alert.min_hold_ms / 50.0).round() as usize;
     assert_eq!(hold_ticks, 60);
+    let min_closing = Config::default().rear_alert.min_closing_mps;
     let far_again = World {
         rear_gap_m: Some(140.0),
         ..World::default()
     };
+    let mut coasting = 0;
+    loop {
+        let o = rig.tick(far_again);
+        if o.alert.closing_speed_mps <= min_closing {
+            assert_eq!(o.alert.level, RearAlert::LEVEL_CAUTION, "{:?}", o.alert);
+            break;
+        }
+        assert_eq!(o.alert.level, RearAlert::LEVEL_DANGER, "{:?}", o.alert);
+        coasting += 1;
+        assert!(coasting < 20, "the closing track is dropped within 1 s");
+    }
     for k in 0..hold_ticks - 1 {
         let o = rig.tick(far_again);
         assert_eq!(
             o.alert.level,
-            RearAlert::LEVEL_DANGER,
-            "tick {k} after: held"
+            RearAlert::LEVEL_CAUTION,
+            "tick {k} after: held: {:?}",
+            o.alert
         );
     }
     let mut released = None;
@@ -429,6 +445,42 @@ fn rear_alert_raises_caution_then_danger_and_holds() {
         released.is_some_and(|k| k <= 1),
         "the alert is released once the hold time is over, not later: {released:?}"
     );
+}
+
+#[test]
+fn rear_alert_is_quiet_for_a_car_standing_close_behind() {
+    // Ego standing, a car standing 1 m behind: the rear box (d_min = 4 m) is occupied and the
+    // rear prediction is below danger, but nothing can hit. The paper's prediction rule says
+    // danger on every tick; the default threat rule says nothing.
+    let standing = World {
+        rear_gap_m: Some(1.0),
+        speed_mps: 0.0,
+        applied_target_mps: 0.0,
+        ..World::default()
+    };
+    let danger_below = Config::default().rear_alert.danger_below;
+    for rule in [RearAlertRule::Threat, RearAlertRule::Prediction] {
+        let mut config = config_with_models("rear-standing", Logit::Bias(5.0));
+        config.rear_alert.rule = rule;
+        let mut rig = Rig::new(config);
+        warm_up(&mut rig, standing);
+        for k in 0..400 {
+            let o = rig.tick(standing);
+            assert!(
+                o.alert.rear_prediction < danger_below,
+                "the box is occupied: {:?}",
+                o.alert
+            );
+            // The track appearing makes the prediction fall at start-up, which may raise a
+            // caution for its hold (3 s); after that, and never danger, under the threat rule.
+            let ok = match rule {
+                RearAlertRule::Threat if k < 80 => o.alert.level < RearAlert::LEVEL_DANGER,
+                RearAlertRule::Threat => o.alert.level == RearAlert::LEVEL_NONE,
+                RearAlertRule::Prediction => k == 0 || o.alert.level == RearAlert::LEVEL_DANGER,
+            };
+            assert!(ok, "{rule:?}, tick {k}: {:?}", o.alert);
+        }
+    }
 }
 
 #[test]
