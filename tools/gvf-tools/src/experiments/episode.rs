@@ -9,7 +9,7 @@ use anyhow::Result;
 use gvf_baselines::predictor::{NoPredictor, Predictor, HORIZONS};
 use gvf_baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
 use gvf_core::cloud::CloudView;
-use gvf_core::control::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput};
+use gvf_core::control::{AlertRule, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};
 use gvf_safetyd::config::Config;
 use gvf_sim::sensors::SensorFrame;
@@ -17,7 +17,7 @@ use gvf_sim::{CollisionKind, EgoCommand, World};
 
 use super::cases::Case;
 use super::controllers::{build, ControllerKind};
-use super::metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
+use super::metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, RULES, TAU_S};
 use super::predictor::OrtPredictor;
 
 /// Tick period, s.
@@ -83,10 +83,18 @@ pub fn run_episode(
     let mut feats = Features::default();
     let mut perc = Perception::default();
     let mut frame = SensorFrame::default();
-    let mut alert = RearAlert::new(config.rear_alert_params())?;
+    // The daemon's alert (threat rule) and, beside it for comparison, the paper's
+    // prediction-only alert; neither drives anything.
+    let mut alerts = [
+        RearAlert::new(config.rear_alert_params())?,
+        RearAlert::new(RearAlertParams {
+            rule: AlertRule::Prediction,
+            ..config.rear_alert_params()
+        })?,
+    ];
     let alert_h = Config::horizon_index(config.rear_alert.gamma).unwrap_or(HORIZONS - 1);
     let front_h = Config::horizon_index(config.controller.gamma).unwrap_or(HORIZONS - 1);
-    let mut alert_out = RearAlertOutput::default();
+    let mut alert_out = [RearAlertOutput::default(); RULES];
     let mut out = ControlOutput::default();
     let mut samples = Vec::with_capacity((world.duration_us() / 50_000) as usize + 1);
     let mut trace = Vec::new();
@@ -124,7 +132,7 @@ pub fn run_episode(
             accel_mps2: ego.accel_mps2 as f32,
         };
         features.process(&perc, &ego_in, applied as f32, &mut feats);
-        let (mut rear_alert, mut rear_danger) = (false, false);
+        let mut rear_level = [0u8; RULES];
         let (mut front_prediction, mut rear_prediction) = (f64::NAN, f64::NAN);
         if let Some(p) = predictor.as_deref_mut() {
             p.set_state(&feats);
@@ -136,17 +144,16 @@ pub fn run_episode(
                 p.predict(Head::Front, &[applied], &mut front)?;
                 front_prediction = front[0][front_h];
             }
-            alert.process(
-                now_us,
-                &RearAlertInput {
-                    rear_prediction: rear[0][alert_h] as f32,
-                    rear_range_m: perc.rear_range_m.unwrap_or(-1.0),
-                    closing_speed_mps: perc.rear_closing_speed_mps,
-                },
-                &mut alert_out,
-            );
-            rear_alert = alert_out.level >= AlertLevel::Caution;
-            rear_danger = alert_out.level == AlertLevel::Danger;
+            let input = RearAlertInput {
+                rear_prediction: rear[0][alert_h] as f32,
+                rear_range_m: perc.rear_range_m.unwrap_or(-1.0),
+                closing_speed_mps: perc.rear_closing_speed_mps,
+                ego_speed_mps: ego.speed_mps as f32,
+            };
+            for ((a, o), level) in alerts.iter_mut().zip(&mut alert_out).zip(&mut rear_level) {
+                a.process(now_us, &input, o);
+                *level = o.level as u8;
+            }
         }
         let obs = Observation {
             ego_speed_mps: ego.speed_mps,
@@ -176,8 +183,7 @@ pub fn run_episode(
             ego_accel_mps2: truth.ego_accel_mps2,
             lead,
             rear: truth.rear.map(|r| (r.gap_m, r.speed_mps)),
-            rear_alert,
-            rear_danger,
+            rear_level,
             predictions: out.cost.predictions,
             model_rows: out.cost.model_rows,
             compute_us,
@@ -193,7 +199,7 @@ pub fn run_episode(
                 mode: out.mode,
                 front_prediction,
                 rear_prediction,
-                rear_alert_level: alert_out.level as u8,
+                rear_alert_level: rear_level[0],
             });
         }
         if let Some(c) = step.collision {

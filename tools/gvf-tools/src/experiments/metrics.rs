@@ -1,6 +1,6 @@
 //! Per-episode metrics from the simulator's ground truth: collision, minimum
 //! gap, time inside the front safety zone, maximum deceleration, RMS jerk,
-//! stop distance, prediction counts, controller compute time; rear-warning
+//! stop distance, prediction counts, controller compute time; per rear-alert rule, rear-warning
 //! lead times, false rear warnings and danger while nothing closes from behind.
 
 /// Front/rear zone length h = d_min + τ·v (paper eq. 2).
@@ -13,6 +13,11 @@ pub const FALSE_WARNING_WINDOW_S: f64 = 5.0;
 /// Alerts raised up to this long after an intrusion onset still count as
 /// (late) warnings of it, s.
 pub const LATE_WARNING_WINDOW_S: f64 = 3.0;
+/// A rear vehicle in the rear zone is a threat while it closes faster than this (truth), m/s.
+pub const THREAT_CLOSING_MPS: f64 = 0.5;
+/// Rear-alert rules run side by side on every episode: the daemon's default (threat) and the
+/// paper's prediction-only alert, in this order.
+pub const RULES: usize = 2;
 
 /// One tick's truth, as recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,10 +29,8 @@ pub struct TickSample {
     pub lead: Option<(f64, f64)>,
     /// Bumper gap to the rear vehicle and its speed.
     pub rear: Option<(f64, f64)>,
-    /// Rear alert at caution or above.
-    pub rear_alert: bool,
-    /// Rear alert at danger.
-    pub rear_danger: bool,
+    /// The rear alert's level under each rule (0 none, 1 caution, 2 danger; see [`RULES`]).
+    pub rear_level: [u8; RULES],
     pub predictions: usize,
     pub model_rows: usize,
     pub compute_us: f64,
@@ -51,13 +54,27 @@ pub struct EpisodeMetrics {
     pub model_rows_per_step: f64,
     pub compute_us_mean: f64,
     pub compute_us_p99: f64,
-    /// Lead time of each rear-danger event, s (negative = late, NaN = missed).
-    pub rear_lead_times_s: Vec<f64>,
+    /// The rear alert's figures under each rule (see [`RULES`]).
+    pub rear: [RearMetrics; RULES],
+    /// Ticks on which nothing closed from behind (no rear vehicle, or the truth's rear vehicle
+    /// no faster than the ego).
+    pub nothing_closes_ticks: u32,
+}
+
+/// One rear-alert rule's figures on one episode.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RearMetrics {
+    /// Lead time of the alert (caution or above) before each rear threat, s (negative = late,
+    /// NaN = missed). A threat: a vehicle in the rear zone closing faster than
+    /// [`THREAT_CLOSING_MPS`], after ≥ 1 s without one.
+    pub threat_lead_times_s: Vec<f64>,
+    /// The same for each rear-zone entry (the zone clear ≥ 1 s, then occupied), with or
+    /// without closing: the paper's event.
+    pub zone_lead_times_s: Vec<f64>,
+    /// Alert onsets with no rear-zone intrusion in the next 5 s.
     pub false_warnings: u32,
     pub alert_onsets: u32,
-    /// Ticks on which nothing closed from behind (no rear vehicle, or the truth's rear vehicle
-    /// no faster than the ego), and how many of them had the rear alert at danger.
-    pub nothing_closes_ticks: u32,
+    /// Nothing-closes ticks with the alert at danger.
     pub danger_while_nothing_closes_ticks: u32,
 }
 
@@ -69,6 +86,12 @@ fn nothing_closes(s: &TickSample) -> bool {
 fn rear_in_zone(s: &TickSample) -> bool {
     s.rear
         .is_some_and(|(gap, v)| gap < D_MIN_M + TAU_S * v.max(0.0))
+}
+
+fn rear_threat(s: &TickSample) -> bool {
+    rear_in_zone(s)
+        && s.rear
+            .is_some_and(|(_, v)| v - s.ego_speed_mps > THREAT_CLOSING_MPS)
 }
 
 /// Compute the metrics of a recorded episode.
@@ -102,7 +125,9 @@ pub fn summarise(
         m.max_decel_mps2 = m.max_decel_mps2.max(-s.ego_accel_mps2);
         if nothing_closes(s) {
             m.nothing_closes_ticks += 1;
-            m.danger_while_nothing_closes_ticks += u32::from(s.rear_danger);
+            for (r, &level) in m.rear.iter_mut().zip(&s.rear_level) {
+                r.danger_while_nothing_closes_ticks += u32::from(level >= 2);
+            }
         }
         if i > 0 {
             let j = (s.ego_accel_mps2 - samples[i - 1].ego_accel_mps2) / dt_s;
@@ -125,52 +150,67 @@ pub fn summarise(
     if !m.min_gap_m.is_finite() {
         m.min_gap_m = f64::NAN;
     }
-    rear_events(samples, dt_s, &mut m);
+    for rule in 0..RULES {
+        rear_events(samples, dt_s, rule, &mut m.rear[rule]);
+    }
     m
 }
 
-/// Rear-danger events (zone clear for ≥ 1 s, then occupied) with the lead
-/// time of the alert that covered them, and alert onsets with no intrusion
-/// in the next 5 s (false warnings).
-fn rear_events(samples: &[TickSample], dt_s: f64, m: &mut EpisodeMetrics) {
-    let clear_ticks = (REAR_CLEAR_BEFORE_S / dt_s).round() as usize;
-    let late_ticks = (LATE_WARNING_WINDOW_S / dt_s).round() as usize;
+/// Rear threats and rear-zone entries with the lead time of the alert (of rule `rule`) that
+/// covered them, and alert onsets with no intrusion in the next 5 s (false warnings).
+fn rear_events(samples: &[TickSample], dt_s: f64, rule: usize, m: &mut RearMetrics) {
     let fw_ticks = (FALSE_WARNING_WINDOW_S / dt_s).round() as usize;
     let in_zone: Vec<bool> = samples.iter().map(rear_in_zone).collect();
-    let alert: Vec<bool> = samples.iter().map(|s| s.rear_alert).collect();
-    let mut clear_run = 0usize;
-    let mut alert_start: Option<usize> = None;
+    let threat: Vec<bool> = samples.iter().map(rear_threat).collect();
+    let alert: Vec<bool> = samples.iter().map(|s| s.rear_level[rule] >= 1).collect();
     for i in 0..samples.len() {
         if alert[i] && (i == 0 || !alert[i - 1]) {
-            alert_start = Some(i);
             m.alert_onsets += 1;
             let end = (i + fw_ticks).min(samples.len() - 1);
             if !in_zone[i..=end].iter().any(|&z| z) {
                 m.false_warnings += 1;
             }
         }
-        if !alert[i] {
+    }
+    m.threat_lead_times_s = lead_times(&threat, &alert, dt_s);
+    m.zone_lead_times_s = lead_times(&in_zone, &alert, dt_s);
+}
+
+/// For each onset of `event` after ≥ 1 s without it: how long the alert had been on (≥ 0), or
+/// minus how long after the onset it came (up to 3 s), or NaN when it did not.
+fn lead_times(event: &[bool], alert: &[bool], dt_s: f64) -> Vec<f64> {
+    let clear_ticks = (REAR_CLEAR_BEFORE_S / dt_s).round() as usize;
+    let late_ticks = (LATE_WARNING_WINDOW_S / dt_s).round() as usize;
+    let mut out = Vec::new();
+    let mut clear_run = 0usize;
+    let mut alert_start: Option<usize> = None;
+    for i in 0..event.len() {
+        if alert[i] {
+            if i == 0 || !alert[i - 1] {
+                alert_start = Some(i);
+            }
+        } else {
             alert_start = None;
         }
-        if in_zone[i] {
+        if event[i] {
             if clear_run >= clear_ticks {
-                let lead = match alert_start {
+                out.push(match alert_start {
                     Some(s) => (i - s) as f64 * dt_s,
                     None => {
-                        let end = (i + late_ticks).min(samples.len() - 1);
+                        let end = (i + late_ticks).min(event.len() - 1);
                         match (i..=end).find(|&k| alert[k]) {
                             Some(k) => -((k - i) as f64) * dt_s,
                             None => f64::NAN,
                         }
                     }
-                };
-                m.rear_lead_times_s.push(lead);
+                });
             }
             clear_run = 0;
         } else {
             clear_run += 1;
         }
     }
+    out
 }
 
 #[cfg(test)]
@@ -184,8 +224,7 @@ mod tests {
             ego_accel_mps2: a,
             lead,
             rear: None,
-            rear_alert: false,
-            rear_danger: false,
+            rear_level: [0; RULES],
             predictions: 21,
             model_rows: 42,
             compute_us: 10.0,
@@ -239,20 +278,46 @@ mod tests {
         // Rear at 30 m doing 20 m/s: zone 64 m → occupied; at 100 m clear.
         for (i, x) in s.iter_mut().enumerate() {
             x.rear = Some((if i >= 100 { 30.0 } else { 100.0 }, 20.0));
-            // Alert from tick 60 on: 2 s before the intrusion at tick 100.
-            x.rear_alert = i >= 60;
+            // Rule 0 alerts from tick 60 on: 2 s before the intrusion at tick 100; rule 1
+            // from tick 110, 0.5 s late.
+            x.rear_level = [u8::from(i >= 60), 2 * u8::from(i >= 110)];
         }
         let m = summarise(&s, dt, None);
-        assert_eq!(m.rear_lead_times_s.len(), 1);
-        assert!((m.rear_lead_times_s[0] - 2.0).abs() < 1e-9);
-        assert_eq!(m.false_warnings, 0);
+        let r = &m.rear[0];
+        assert_eq!(r.zone_lead_times_s.len(), 1);
+        assert!((r.zone_lead_times_s[0] - 2.0).abs() < 1e-9);
+        assert_eq!(r.false_warnings, 0);
+        // Nothing closes: an entry, not a threat.
+        assert!(r.threat_lead_times_s.is_empty());
+        assert!((m.rear[1].zone_lead_times_s[0] + 0.5).abs() < 1e-9);
         // An alert with the zone clear for the next 5 s is false.
         for x in s.iter_mut() {
             x.rear = Some((100.0, 20.0));
         }
         let m = summarise(&s, dt, None);
-        assert_eq!(m.false_warnings, 1);
-        assert!(m.rear_lead_times_s.is_empty());
+        assert_eq!(m.rear[0].false_warnings, 1);
+        assert_eq!(m.rear[0].alert_onsets, 1);
+        assert!(m.rear[0].zone_lead_times_s.is_empty());
+    }
+
+    #[test]
+    fn a_threat_is_a_closing_car_in_the_zone() {
+        let dt = 0.05;
+        // Ego at 20 m/s; a car 30 m behind (zone 64 m at 20 m/s), at 20 m/s until tick 100,
+        // then at 22 m/s (closing 2 m/s): one entry at tick 0 is not after 1 s clear, one
+        // threat at tick 100 after 5 s without one.
+        let mut s: Vec<TickSample> = (0..200)
+            .map(|i| sample(i as f64 * dt, 20.0, 0.0, None))
+            .collect();
+        for (i, x) in s.iter_mut().enumerate() {
+            x.rear = Some((30.0, if i >= 100 { 22.0 } else { 20.0 }));
+            x.rear_level = [u8::from(i >= 90), 0];
+        }
+        let m = summarise(&s, dt, None);
+        assert_eq!(m.rear[0].threat_lead_times_s.len(), 1);
+        assert!((m.rear[0].threat_lead_times_s[0] - 0.5).abs() < 1e-9);
+        assert!(m.rear[1].threat_lead_times_s[0].is_nan());
+        assert!(m.rear[0].zone_lead_times_s.is_empty());
     }
 
     #[test]
@@ -268,10 +333,11 @@ mod tests {
                 4..=7 => Some((10.0, 20.0)),
                 _ => Some((10.0, 25.0)),
             };
-            x.rear_danger = matches!(i, 2 | 5 | 9 | 10);
+            x.rear_level = [if matches!(i, 2 | 5 | 9 | 10) { 2 } else { 1 }, 2];
         }
         let m = summarise(&s, 0.05, None);
         assert_eq!(m.nothing_closes_ticks, 8);
-        assert_eq!(m.danger_while_nothing_closes_ticks, 2);
+        assert_eq!(m.rear[0].danger_while_nothing_closes_ticks, 2);
+        assert_eq!(m.rear[1].danger_while_nothing_closes_ticks, 8);
     }
 }

@@ -10,6 +10,10 @@ use anyhow::Result;
 
 use super::cases::{CaseGroup, GRID_SPEEDS_KMH};
 use super::controllers::ControllerKind;
+use super::metrics::{RearMetrics, THREAT_CLOSING_MPS};
+
+/// Names of the rear-alert rules, in the order of `metrics::RULES`.
+const RULE_NAMES: [&str; 2] = ["threat", "prediction"];
 use super::record::EpisodeRecord;
 
 /// What the run was.
@@ -36,18 +40,18 @@ fn f(v: f64) -> String {
 
 /// One row per episode.
 pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> Result<()> {
-    let mut s = String::from(
+    let mut s = format!(
         "case,group,scenario,ego_kmh,lead_decel_mps2,rear_driver,controller,seed,collision,\
 min_gap_m,front_zone_time_s,max_decel_mps2,rms_jerk_mps3,stop_gap_m,standing_gap_m,predictions_per_step,\
-model_rows_per_step,compute_us_mean,compute_us_p99,rear_events,rear_events_warned_1p5s,\
-alert_onsets,false_warnings,nothing_closes_ticks,danger_while_nothing_closes_ticks,duration_s\n",
+model_rows_per_step,compute_us_mean,compute_us_p99,nothing_closes_ticks,{},{},duration_s\n",
+        rear_csv_header("threat_rule"),
+        rear_csv_header("prediction_rule"),
     );
     for r in records {
         let m = &r.metrics;
-        let warned = m.rear_lead_times_s.iter().filter(|&&t| t >= 1.5).count();
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.case.id,
             r.case.group.name(),
             r.case.scenario,
@@ -67,17 +71,42 @@ alert_onsets,false_warnings,nothing_closes_ticks,danger_while_nothing_closes_tic
             f(m.model_rows_per_step),
             f(m.compute_us_mean),
             f(m.compute_us_p99),
-            m.rear_lead_times_s.len(),
-            warned,
-            m.alert_onsets,
-            m.false_warnings,
             m.nothing_closes_ticks,
-            m.danger_while_nothing_closes_ticks,
+            rear_csv_fields(&m.rear[0]),
+            rear_csv_fields(&m.rear[1]),
             f(m.duration_s),
         )?;
     }
     std::fs::write(path, s)?;
     Ok(())
+}
+
+fn rear_csv_header(rule: &str) -> String {
+    [
+        "rear_threats",
+        "rear_threats_warned_1p5s",
+        "rear_zone_entries",
+        "rear_zone_entries_warned_1p5s",
+        "alert_onsets",
+        "false_warnings",
+        "danger_while_nothing_closes_ticks",
+    ]
+    .map(|c| format!("{c}_{rule}"))
+    .join(",")
+}
+
+fn rear_csv_fields(r: &RearMetrics) -> String {
+    let warned = |l: &[f64]| l.iter().filter(|&&t| t >= 1.5).count();
+    format!(
+        "{},{},{},{},{},{},{}",
+        r.threat_lead_times_s.len(),
+        warned(&r.threat_lead_times_s),
+        r.zone_lead_times_s.len(),
+        warned(&r.zone_lead_times_s),
+        r.alert_onsets,
+        r.false_warnings,
+        r.danger_while_nothing_closes_ticks
+    )
 }
 
 /// Aggregates of one controller over the control cases (paper + grid).
@@ -213,13 +242,17 @@ pub fn control_summary(records: &[EpisodeRecord]) -> BTreeMap<ControllerKind, Co
     out
 }
 
-/// Rear-alert aggregates (the alert is the daemon's; it runs whatever drives).
+/// Rear-alert aggregates of one rule (the alert is the daemon's; it runs whatever drives).
 #[derive(Debug, Clone, Default)]
 pub struct RearSummary {
+    /// Rear threats (a car in the rear zone closing), warned ≥ 1.5 s ahead, missed, median lead.
     pub events: usize,
     pub warned_1p5s: usize,
     pub missed: usize,
     pub median_lead_s: f64,
+    /// Rear-zone entries (the paper's event) and those warned ≥ 1.5 s ahead.
+    pub zone_entries: usize,
+    pub zone_entries_warned_1p5s: usize,
     pub false_warnings: u32,
     pub hours: f64,
     /// Ticks of every group with nothing closing from behind, and those with the alert at danger.
@@ -235,18 +268,20 @@ impl RearSummary {
     }
 }
 
-/// Rear summary over all episodes driven by `kind`: events and danger while
+/// Rear summary of rule `rule` over all episodes driven by `kind`: events and danger while
 /// nothing closes from every group, false warnings from the stop-and-go and random drives.
-pub fn rear_summary(records: &[EpisodeRecord], kind: ControllerKind) -> RearSummary {
+pub fn rear_summary(records: &[EpisodeRecord], kind: ControllerKind, rule: usize) -> RearSummary {
     let mut s = RearSummary::default();
     let mut leads = Vec::new();
     for r in records.iter().filter(|r| r.controller == kind) {
-        leads.extend(r.metrics.rear_lead_times_s.iter().copied());
+        let m = &r.metrics.rear[rule];
+        leads.extend(m.threat_lead_times_s.iter().copied());
+        s.zone_entries += m.zone_lead_times_s.len();
+        s.zone_entries_warned_1p5s += m.zone_lead_times_s.iter().filter(|&&t| t >= 1.5).count();
         s.nothing_closes_ticks += u64::from(r.metrics.nothing_closes_ticks);
-        s.danger_while_nothing_closes_ticks +=
-            u64::from(r.metrics.danger_while_nothing_closes_ticks);
+        s.danger_while_nothing_closes_ticks += u64::from(m.danger_while_nothing_closes_ticks);
         if r.case.group == CaseGroup::FalseWarning {
-            s.false_warnings += r.metrics.false_warnings;
+            s.false_warnings += m.false_warnings;
             s.hours += r.metrics.duration_s / 3600.0;
         }
     }
@@ -398,26 +433,33 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             s,
             "\n## Rear alert (the daemon's alert on the rear GVF, whichever controller drives)\n"
         )?;
-        writeln!(s, "| driving controller | rear-danger events | warned ≥ 1.5 s ahead | missed | median lead s | false warnings | simulated h (stop-and-go + random) | false warnings / h | danger while nothing closes (ticks) |")?;
-        writeln!(s, "|---|---|---|---|---|---|---|---|---|")?;
+        writeln!(s, "A rear threat is a vehicle inside the rear zone (d_min + τ·v_rear) closing faster than {THREAT_CLOSING_MPS} m/s, after ≥ 1 s without one; a rear-zone entry is the zone occupied after ≥ 1 s clear, closing or not (the paper's event). A warning is false when no vehicle enters the rear zone within 5 s. The threat rule is the daemon's default (`rear_alert.rule`); the prediction rule is the paper's alert, run beside it on the same ticks.\n")?;
+        writeln!(s, "| driving controller | rule | rear threats | warned ≥ 1.5 s ahead | missed | median lead s | rear-zone entries warned ≥ 1.5 s ahead | false warnings | simulated h (stop-and-go + random) | false warnings / h | danger while nothing closes (ticks) |")?;
+        writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|")?;
         for k in &gvf_kinds {
-            let r = rear_summary(records, *k);
-            writeln!(
-                s,
-                "| {} | {} | {} ({:.0}%) | {} | {:.2} | {} | {:.2} | {:.2} | {:.2}% ({} of {}) |",
-                k.name(),
-                r.events,
-                r.warned_1p5s,
-                100.0 * r.warned_1p5s as f64 / r.events.max(1) as f64,
-                r.missed,
-                r.median_lead_s,
-                r.false_warnings,
-                r.hours,
-                r.false_warnings as f64 / r.hours.max(1e-9),
-                r.danger_while_nothing_closes_pct(),
-                r.danger_while_nothing_closes_ticks,
-                r.nothing_closes_ticks
-            )?;
+            for (rule, rule_name) in RULE_NAMES.iter().enumerate() {
+                let r = rear_summary(records, *k, rule);
+                writeln!(
+                    s,
+                    "| {} | {} | {} | {} ({:.0}%) | {} | {:.2} | {} of {} ({:.0}%) | {} | {:.2} | {:.2} | {:.2}% ({} of {}) |",
+                    k.name(),
+                    rule_name,
+                    r.events,
+                    r.warned_1p5s,
+                    100.0 * r.warned_1p5s as f64 / r.events.max(1) as f64,
+                    r.missed,
+                    r.median_lead_s,
+                    r.zone_entries_warned_1p5s,
+                    r.zone_entries,
+                    100.0 * r.zone_entries_warned_1p5s as f64 / r.zone_entries.max(1) as f64,
+                    r.false_warnings,
+                    r.hours,
+                    r.false_warnings as f64 / r.hours.max(1e-9),
+                    r.danger_while_nothing_closes_pct(),
+                    r.danger_while_nothing_closes_ticks,
+                    r.nothing_closes_ticks
+                )?;
+            }
         }
     }
 
@@ -468,7 +510,7 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             ControllerKind::Fuzzy,
             ControllerKind::AccCa,
         ] {
-            let r = rear_summary(records, k);
+            let r = rear_summary(records, k, 0);
             if r.events == 0 && r.hours == 0.0 {
                 continue;
             }
@@ -476,14 +518,17 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             let per_h = r.false_warnings as f64 / r.hours.max(1e-9);
             writeln!(
                 s,
-                "- rear warning ≥ 1.5 s ahead in ≥ 95% of rear-danger events ({} driving) — {} ({:.0}% of {}); ≤ 1 false warning/h — {} ({:.2}/h over {:.2} h)",
+                "- rear warning ≥ 1.5 s ahead in ≥ 95% of rear threats ({} driving, threat rule) — {} ({:.0}% of {}); ≤ 1 false warning/h — {} ({:.2}/h over {:.2} h); no danger while nothing closes — {} ({:.2}% of {} ticks)",
                 k.name(),
                 met(r.events > 0 && frac >= 0.95),
                 100.0 * frac,
                 r.events,
                 met(r.hours > 0.0 && per_h <= 1.0),
                 per_h,
-                r.hours
+                r.hours,
+                met(r.danger_while_nothing_closes_ticks == 0),
+                r.danger_while_nothing_closes_pct(),
+                r.nothing_closes_ticks
             )?;
         }
     }
