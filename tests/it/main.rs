@@ -3,6 +3,7 @@
 //! subprocess guards, a raw LCM bus) are in the `gvf_tests` library (`tests/lib.rs`).
 
 mod daemon;
+mod docs;
 mod experiments;
 mod install;
 mod interop;

@@ -38,7 +38,14 @@ fn main() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    let result = match Command::parse() {
+    let command = Command::parse();
+    // The docs check runs long documented commands (training, benchmarks) this way: parsed,
+    // not run.
+    if std::env::var_os("GVF_CHECK_ARGS").is_some_and(|v| v == "1") {
+        eprintln!("gvf-tools: arguments accepted (GVF_CHECK_ARGS=1: not run)");
+        return;
+    }
+    let result = match command {
         Command::Demo(a) => demo::run(&a),
         Command::Sim(a) => sim::run(&a),
         Command::Experiments(a) => experiments::run(&a),
