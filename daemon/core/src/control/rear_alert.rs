@@ -12,7 +12,8 @@
 //! Under [`AlertRule::Threat`] the prediction's level is capped by what can actually hit:
 //! danger only while a rear vehicle closes faster than `min_closing_mps` (and danger drops to
 //! caution on the first tick it does not), caution only while a tracked rear vehicle moves
-//! faster than `min_rear_speed_mps` or the prediction is falling; with neither, a held caution
+//! faster than `min_rear_speed_mps`, or the prediction is falling and the rear vehicle is not
+//! falling back faster than `min_closing_mps`; without, a held caution
 //! drops once its hold is over. A car standing close behind a standing ego occupies the rear
 //! box (the cumulant is the paper's) but raises nothing.
 
@@ -212,7 +213,12 @@ impl RearAlert {
         }
         let tracked = input.rear_range_m >= 0.0;
         let rear_speed_mps = input.ego_speed_mps + closing;
-        if (tracked && rear_speed_mps > self.params.min_rear_speed_mps) || self.falling(now_us, p) {
+        // A car at speed behind would hit if the ego braked.
+        let exposed = tracked && rear_speed_mps > self.params.min_rear_speed_mps;
+        // A falling prediction counts unless the rear vehicle is seen falling back: the ego
+        // pulling away from a car crawling behind it is no threat.
+        let receding = tracked && closing < -self.params.min_closing_mps;
+        if exposed || (!receding && self.falling(now_us, p)) {
             AlertLevel::Caution
         } else {
             AlertLevel::None
@@ -532,6 +538,18 @@ mod tests {
             );
         }
         assert_eq!(step_closing(&mut a, 1_100_000, 0.1, 0.0).level, None);
+    }
+
+    #[test]
+    fn a_falling_prediction_raises_nothing_while_the_rear_car_falls_back() {
+        // The ego pulls away at 3 m/s from a car crawling behind at 0.4 m/s: the prediction
+        // falls, but the car behind recedes (closing -2.6 m/s) and moves below
+        // min_rear_speed_mps.
+        let mut a = alert();
+        for (k, p) in [0.9, 0.7, 0.5, 0.3, 0.1].into_iter().enumerate() {
+            let out = step_moving(&mut a, k as i64 * 50_000, p, -2.6, 3.0, 6.0);
+            assert_eq!(out.level, AlertLevel::None, "tick {k}");
+        }
     }
 
     #[test]
