@@ -109,7 +109,7 @@ fn daemon() -> PathBuf {
     workspace_bin("gvf-safetyd")
 }
 
-fn read_log(path: &Path) -> Vec<LogEvent> {
+pub(crate) fn read_log(path: &Path) -> Vec<LogEvent> {
     LogReader::open(path)
         .unwrap_or_else(|e| panic!("open {}: {e}", path.display()))
         .map(|e| e.expect("read event"))
@@ -117,7 +117,7 @@ fn read_log(path: &Path) -> Vec<LogEvent> {
 }
 
 /// (tick, channel) → data of the daemon's three per-tick outputs in a log.
-fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
+pub(crate) fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
     let mut m = BTreeMap::new();
     for e in events {
         let tick = match e.channel.as_str() {
@@ -133,7 +133,7 @@ fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
 }
 
 /// Up to five keys of `a` whose output is missing from `b` or differs there.
-fn differing_keys<'a>(
+pub(crate) fn differing_keys<'a>(
     a: &'a BTreeMap<(i64, String), Vec<u8>>,
     b: &BTreeMap<(i64, String), Vec<u8>>,
 ) -> Vec<&'a (i64, String)> {
@@ -484,7 +484,7 @@ fn gvf_tools_follows_the_daemons_exit_codes() {
 }
 
 /// `gvf-safetyd replay --in INPUT --out OUTPUT`: its exit code and stderr.
-fn replay_status(input: &Path, output: &Path, config: &Path) -> (Option<i32>, String) {
+pub(crate) fn replay_status(input: &Path, output: &Path, config: &Path) -> (Option<i32>, String) {
     let mut c = Command::new(daemon());
     c.args(["replay", "--in"])
         .arg(input)

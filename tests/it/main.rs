@@ -7,4 +7,5 @@ mod experiments;
 mod install;
 mod interop;
 mod models;
+mod record;
 mod reliability;

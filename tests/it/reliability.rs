@@ -46,8 +46,8 @@ use sha2::{Digest, Sha256};
 
 /// A bus URL whose receive buffer takes the 1 MB and 2.6 MB messages LCM fragments.
 const BIG_URL: &str = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4194304";
-const PERIOD_US: i64 = 50_000;
-const OUTPUTS: [&str; 4] = [
+pub(crate) const PERIOD_US: i64 = 50_000;
+pub(crate) const OUTPUTS: [&str; 4] = [
     "ACC_COMMAND",
     "SAFETY_STATE",
     "REAR_ALERT",
@@ -58,7 +58,7 @@ use gvf_tests::heavy;
 
 /// The daemon under test: `GVF_SAFETYD_BIN` (the recorded runs use a release build), else the
 /// binary beside this test binary.
-fn daemon_bin() -> PathBuf {
+pub(crate) fn daemon_bin() -> PathBuf {
     std::env::var_os("GVF_SAFETYD_BIN").map_or_else(|| workspace_bin("gvf-safetyd"), PathBuf::from)
 }
 
@@ -101,7 +101,7 @@ fn export_model(
 
 /// The three model cards, copied into `dir` (so tests may damage them): the shipped models
 /// when all three exist, else freshly exported ones.
-fn model_cards(dir: &Path) -> [PathBuf; 3] {
+pub(crate) fn model_cards(dir: &Path) -> [PathBuf; 3] {
     std::fs::create_dir_all(dir).unwrap();
     let shipped = Cumulant::ALL.map(|c| workspace_root().join("models").join(c.card_file_name()));
     if shipped.iter().all(|p| p.exists()) {
@@ -135,7 +135,7 @@ fn model_cards(dir: &Path) -> [PathBuf; 3] {
 }
 
 /// The default config with the given model cards, histograms into `dir/hgrm`.
-fn base_config(dir: &TempDir, cards: &[PathBuf; 3]) -> Config {
+pub(crate) fn base_config(dir: &TempDir, cards: &[PathBuf; 3]) -> Config {
     let mut c = Config::default();
     c.models.front_card = cards[0].clone();
     c.models.rear_card = cards[1].clone();
@@ -144,30 +144,35 @@ fn base_config(dir: &TempDir, cards: &[PathBuf; 3]) -> Config {
     c
 }
 
-fn write_config(dir: &TempDir, name: &str, c: &Config) -> PathBuf {
+pub(crate) fn write_config(dir: &TempDir, name: &str, c: &Config) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, c.to_toml()).unwrap();
     p
 }
 
 /// A running `gvf-safetyd run`, its output collected.
-struct Daemon {
+pub(crate) struct Daemon {
     guard: ChildGuard,
     out: Option<std::thread::JoinHandle<Vec<u8>>>,
     err: Option<std::thread::JoinHandle<Vec<u8>>>,
 }
 
-struct Stopped {
-    status: ExitStatus,
-    stop_ms: f64,
-    stdout: String,
-    stderr: String,
+pub(crate) struct Stopped {
+    pub(crate) status: ExitStatus,
+    pub(crate) stop_ms: f64,
+    pub(crate) stdout: String,
+    pub(crate) stderr: String,
 }
 
 impl Daemon {
-    fn start(config: &Path) -> Self {
+    pub(crate) fn start(config: &Path) -> Self {
+        Self::start_with(config, &[])
+    }
+
+    /// `gvf-safetyd run --config CONFIG ARGS...`.
+    pub(crate) fn start_with(config: &Path, args: &[&std::ffi::OsStr]) -> Self {
         let mut c = netns_command(daemon_bin());
-        c.args(["run", "--config"]).arg(config);
+        c.args(["run", "--config"]).arg(config).args(args);
         c.stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .stdin(Stdio::null());
@@ -177,16 +182,16 @@ impl Daemon {
         Daemon { guard, out, err }
     }
 
-    fn pid(&self) -> i32 {
+    pub(crate) fn pid(&self) -> i32 {
         self.guard.pid()
     }
 
-    fn running(&mut self) -> bool {
+    pub(crate) fn running(&mut self) -> bool {
         self.guard.wait_timeout(Duration::ZERO).is_none()
     }
 
     /// Sends `sig` and waits (5 s at most); returns the exit and the time it took.
-    fn stop(mut self, sig: i32) -> Stopped {
+    pub(crate) fn stop(mut self, sig: i32) -> Stopped {
         let t = Instant::now();
         // SAFETY: plain syscall on our own child.
         unsafe {
@@ -218,7 +223,7 @@ fn rss_kib(pid: i32) -> Option<u64> {
 }
 
 /// A bus listening to the daemon's outputs.
-fn output_bus() -> Bus {
+pub(crate) fn output_bus() -> Bus {
     let mut bus = Bus::new();
     for ch in OUTPUTS {
         bus.subscribe(ch);
@@ -226,7 +231,7 @@ fn output_bus() -> Bus {
     bus
 }
 
-fn wait_ticking(bus: &mut Bus, d: &mut Daemon) {
+pub(crate) fn wait_ticking(bus: &mut Bus, d: &mut Daemon) {
     let deadline = Instant::now() + Duration::from_secs(60);
     while Instant::now() < deadline {
         bus.handle_for(Duration::from_millis(100));
@@ -891,6 +896,33 @@ fn sigint_and_sigterm_under_load_stop_within_200_ms() {
     );
 }
 
+/// The ego state of [`input_log`] at `utime`: cruising at 20 m/s.
+pub(crate) fn cruising_ego(utime: i64) -> EgoState {
+    EgoState {
+        utime,
+        speed_mps: 20.0,
+        applied_target_speed_mps: 20.0,
+        ..Default::default()
+    }
+}
+
+/// The cloud of radar `id` in [`input_log`] at `utime`: a car 30 m ahead seen by
+/// `radar_front` (3 points), nothing by the others.
+pub(crate) fn radar_cloud(id: &str, utime: i64) -> PointCloud {
+    let n = if id == "radar_front" { 3 } else { 0 };
+    PointCloud {
+        utime,
+        sensor_id: id.into(),
+        sensor_kind: PointCloud::KIND_RADAR,
+        num_points: n as i32,
+        x: vec![30.0; n],
+        y: (0..n).map(|i| i as f32 * 0.3 - 0.3).collect(),
+        z: vec![0.5; n],
+        intensity: vec![10.0; n],
+        radial_velocity: vec![0.0; n],
+    }
+}
+
 /// An input log of `seconds` at 20 Hz: ego state and both radars, a car 30 m ahead.
 fn input_log(path: &Path, seconds: i64) {
     input_log_with_gap(path, seconds, "", 0..0);
@@ -900,32 +932,12 @@ fn input_log(path: &Path, seconds: i64) {
 fn input_log_with_gap(path: &Path, seconds: i64, silent: &str, gap: std::ops::Range<i64>) {
     let mut w = LogWriter::create(path).unwrap();
     let t0 = 1_700_000_000_000_000i64;
-    let target = |id: &str, utime: i64| {
-        let n = if id == "radar_front" { 3 } else { 0 };
-        PointCloud {
-            utime,
-            sensor_id: id.into(),
-            sensor_kind: PointCloud::KIND_RADAR,
-            num_points: n as i32,
-            x: vec![30.0; n],
-            y: (0..n).map(|i| i as f32 * 0.3 - 0.3).collect(),
-            z: vec![0.5; n],
-            intensity: vec![10.0; n],
-            radial_velocity: vec![0.0; n],
-        }
-    };
     for k in 0..seconds * 20 {
         let u = t0 + k * PERIOD_US;
-        let ego = EgoState {
-            utime: u,
-            speed_mps: 20.0,
-            applied_target_speed_mps: 20.0,
-            ..Default::default()
-        };
-        w.write_message(u, "EGO_STATE", &ego).unwrap();
+        w.write_message(u, "EGO_STATE", &cruising_ego(u)).unwrap();
         for (i, id) in ["radar_front", "radar_rear"].into_iter().enumerate() {
             if !(id == silent && gap.contains(&k)) {
-                w.write_message(u + 1 + i as i64, "SENSOR_POINTS", &target(id, u))
+                w.write_message(u + 1 + i as i64, "SENSOR_POINTS", &radar_cloud(id, u))
                     .unwrap();
             }
         }

@@ -9,6 +9,7 @@ mod data_dir;
 mod error;
 mod load;
 mod models;
+mod record;
 mod sensors;
 mod telemetry;
 mod tick;
@@ -26,6 +27,7 @@ pub use data_dir::{data_dir, project_root, DataDir, DataDirSource, DATA_DIR_ENV}
 pub use error::ConfigError;
 pub use load::{load, print_config, resolved_defaults};
 pub use models::ModelsConfig;
+pub use record::RecordConfig;
 pub use sensors::{default_sensors, SensorConfig, MAX_SENSOR_ID_BYTES};
 pub use telemetry::TelemetryConfig;
 pub use tick::TickConfig;
@@ -55,6 +57,8 @@ pub struct Config {
     pub fail_safe: FailSafeConfig,
     /// Histograms and `monitor_stats_t`.
     pub telemetry: TelemetryConfig,
+    /// The writer of a live run's record (`run --record`).
+    pub record: RecordConfig,
 }
 
 impl Default for Config {
@@ -70,6 +74,7 @@ impl Default for Config {
             rear_alert: RearAlertConfig::default(),
             fail_safe: FailSafeConfig::default(),
             telemetry: TelemetryConfig::default(),
+            record: RecordConfig::default(),
         }
     }
 }
@@ -172,7 +177,8 @@ impl Config {
         self.controller.validate(self.period_s())?;
         self.rear_alert.validate()?;
         self.fail_safe.validate()?;
-        self.telemetry.validate()
+        self.telemetry.validate()?;
+        self.record.validate()
     }
 }
 

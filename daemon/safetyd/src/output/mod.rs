@@ -9,7 +9,7 @@ mod telemetry;
 
 pub use file::{refuse_same_file, PartialOutput};
 pub use monitor::fill_monitor_stats;
-pub use record::{RecordSummary, RecordingSink};
+pub use record::{FlushPolicy, RecordSummary, RecordingSink};
 pub use sink::{Collected, LogSink, OutputSink, VecSink};
 pub use telemetry::{
     percentile_distribution, summarize, NamedHistogram, Stage, Summary, Telemetry, STAGE_NAMES,
