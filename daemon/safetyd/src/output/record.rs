@@ -28,6 +28,10 @@ const MAX_EVENTS_IN_FLIGHT: usize = 8192;
 /// Spare buffers kept for output copies (only small ones: a LIDAR cloud's bytes are freed).
 const SPARE_BUFFERS: usize = 64;
 const SPARE_MAX_CAPACITY: usize = 64 << 10;
+/// Capacity of every spare buffer, more than any output message needs (`safety_state_t`, the
+/// largest, is a few hundred bytes), so that copying an output into one never reallocates on the
+/// tick. The writer grows a returned buffer to it; the pool starts full.
+const SPARE_MIN_CAPACITY: usize = 4 << 10;
 
 struct Event {
     utime_us: i64,
@@ -113,6 +117,7 @@ fn write_record(
                 in_flight.fetch_sub(ev.data.len(), Ordering::Relaxed);
                 if ev.data.capacity() <= SPARE_MAX_CAPACITY {
                     ev.data.clear();
+                    ev.data.reserve(SPARE_MIN_CAPACITY);
                     let _ = spare_tx.try_send(ev.data);
                 }
             }
@@ -164,11 +169,12 @@ fn sync(log: &LogWriter<BufWriter<File>>, t: &mut WriterTotals) -> std::io::Resu
 /// side of a tick boundary.
 ///
 /// The tick thread only moves buffers: the inputs' encoded bytes come from the receive thread
-/// (which keeps them when recording), the outputs are copied into recycled buffers; a writer thread
-/// does the file I/O and flushes on its own timer ([`FlushPolicy`]), never the tick. If the writer
-/// falls behind by more than `MAX_BYTES_IN_FLIGHT`, events are
-/// dropped and counted (the record is then incomplete, and says so at exit) rather than the tick
-/// waiting for the disk.
+/// (which keeps them when recording), the outputs are copied into recycled buffers of
+/// `SPARE_MIN_CAPACITY` (the tick allocates only when the writer is more than `SPARE_BUFFERS`
+/// events behind); a writer thread does the file I/O and flushes on its own timer
+/// ([`FlushPolicy`]), never the tick. If the writer falls behind by more than
+/// `MAX_BYTES_IN_FLIGHT`, events are dropped and counted (the record is then incomplete, and
+/// says so at exit) rather than the tick waiting for the disk.
 pub struct RecordingSink<S: OutputSink> {
     inner: S,
     path: PathBuf,
@@ -218,6 +224,9 @@ impl<S: OutputSink> RecordingSink<S> {
         .collect();
         let (tx, rx) = crossbeam_channel::bounded::<Event>(MAX_EVENTS_IN_FLIGHT);
         let (spare_tx, spare) = crossbeam_channel::bounded::<Vec<u8>>(SPARE_BUFFERS);
+        for _ in 0..SPARE_BUFFERS {
+            let _ = spare_tx.try_send(Vec::with_capacity(SPARE_MIN_CAPACITY));
+        }
         let in_flight = Arc::new(AtomicUsize::new(0));
         let names = channels.clone();
         let flight = in_flight.clone();

@@ -17,8 +17,8 @@ use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::Cumulant;
 use gvf_safetyd::input::{InputCounters, InputDecoder};
 use gvf_safetyd::model::{GvfModel, InferenceEngine};
-use gvf_safetyd::output::OutputSink;
 use gvf_safetyd::output::Telemetry;
+use gvf_safetyd::output::{OutputSink, RecordingSink};
 use gvf_safetyd::stages::{Models, Pipeline, TickContext};
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;
@@ -260,6 +260,7 @@ fn run_case(
     sink: &mut dyn OutputSink,
     sink_name: &str,
     ticks: u64,
+    recording: bool,
 ) -> Result<Case> {
     const WARM: u64 = 100;
     let mut config = common::daemon_config(models, 20.0, lidar);
@@ -279,7 +280,12 @@ fn run_case(
     for k in 0..WARM + ticks {
         let now_us = t0 + k as i64 * period;
         while have && ev.utime <= now_us {
-            if let Some(msg) = decoder.decode(&ev.channel, &ev.data, ev.utime) {
+            if let Some(mut msg) = decoder.decode(&ev.channel, &ev.data, ev.utime) {
+                // Receive-thread work, outside the counted window: a recording daemon's
+                // inputs keep their encoded bytes for the record.
+                if recording {
+                    msg.set_raw(ev.data.clone());
+                }
                 pipeline.push_input(msg);
             }
             have = reader.next_into(&mut ev)?;
@@ -292,6 +298,11 @@ fn run_case(
             now_us,
         };
         let ((), [a, f, b, ra]) = count(|| pipeline.tick(&ctx, &mut *sink, None, &mut telemetry));
+        if recording {
+            // The record's writer thread runs between ticks, as it does between the ticks of a
+            // live run; 1 ms apart is the daemon's fastest rate (1 kHz).
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         if k >= WARM {
             rust_total += ra;
             rust_max = rust_max.max(ra);
@@ -364,16 +375,29 @@ fn main() -> Result<()> {
     };
     for engine in [InferenceEngine::Onnxruntime, InferenceEngine::Native] {
         for (label, log, lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
-            let case = |sink: &mut dyn OutputSink, sink_name: &str| {
+            let case = |sink: &mut dyn OutputSink, sink_name: &str, recording: bool| {
                 run_case(
-                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks,
+                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks, recording,
                 )
             };
-            cases.push(case(&mut NullSink, "discard")?);
+            cases.push(case(&mut NullSink, "discard", false)?);
+            // The run's record (`run --record`): the tick hands buffers to the writer thread,
+            // which writes and flushes the file on its own timer.
+            let record = PathBuf::from(&work).join(format!("alloc-record-{label}.lcmlog"));
+            let config = common::daemon_config(&models, 20.0, lidar);
+            let mut recording = RecordingSink::create(NullSink, &record, &config)?;
+            cases.push(case(&mut recording, "RecordingSink file", true)?);
+            let (_, summary) = recording.finish()?;
+            std::fs::remove_file(&record)?;
+            anyhow::ensure!(
+                summary.dropped == 0 && summary.events > 0,
+                "record of the allocation case: {summary:?}"
+            );
             if on_private_bus {
                 cases.push(case(
                     &mut gvf_safetyd::bus::LcmSink::new(&url)?,
                     "LcmSink udpm",
+                    false,
                 )?);
             }
         }
