@@ -81,6 +81,14 @@ pub struct BenchArgs {
     /// comparison.
     #[arg(long)]
     pub compare_engine: bool,
+    /// Loop: after each run, the same run writing the run's record (into `--work-dir`, deleted
+    /// after each run) three ways: flushed only when the writer's 1 MiB buffer is full, flushed
+    /// every `record.flush_interval_ms`, and that with an `fdatasync` after every flush.
+    #[arg(long)]
+    pub compare_record: bool,
+    /// Loop: which of the two logs to run (`radar`, `lidar`).
+    #[arg(long, value_delimiter = ',', default_value = "radar,lidar")]
+    pub loop_logs: Vec<String>,
 }
 
 fn sibling_bin(name: &str) -> Result<PathBuf> {
@@ -160,6 +168,9 @@ fn loops(a: &BenchArgs) -> Result<()> {
         ("radar", &a.radar_log, false),
         ("lidar", &a.lidar_log, true),
     ] {
+        if !a.loop_logs.iter().any(|l| l == label) {
+            continue;
+        }
         for &rate in &a.rates {
             let mut variants = vec![tick_loop::LoopVariant::AsConfigured];
             if a.compare_warm_up {
@@ -171,6 +182,9 @@ fn loops(a: &BenchArgs) -> Result<()> {
             if a.compare_engine {
                 variants.push(tick_loop::LoopVariant::OrtEngine);
             }
+            if a.compare_record {
+                variants.extend(tick_loop::LoopVariant::RECORDING);
+            }
             for variant in variants {
                 let o = tick_loop::LoopOptions {
                     log_label: label.into(),
@@ -180,6 +194,7 @@ fn loops(a: &BenchArgs) -> Result<()> {
                     duration_s: duration(a),
                     cyclictest: !a.no_cyclictest,
                     variant,
+                    work_dir: a.work_dir.clone(),
                 };
                 all.push(tick_loop::run_one(&env, &models, &o, &a.out_dir)?);
             }

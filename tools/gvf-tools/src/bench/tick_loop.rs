@@ -1,6 +1,7 @@
 //! Loop benchmark of `gvf-tools bench loop`: the daemon's own fixed-rate tick loop
 //! (`gvf_safetyd::run::TickLoop`) at a given rate on a recorded log, beside `cyclictest` (Debian
-//! `rt-tests`) at the same interval and scheduling policy, run at the same time.
+//! `rt-tests`) at the same interval and scheduling policy, run at the same time; optionally
+//! writing the run's record as `run --record` does.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -10,8 +11,8 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use gvf_safetyd::bus::HandOver;
 use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
-use gvf_safetyd::output::OutputSink;
 use gvf_safetyd::output::Telemetry;
+use gvf_safetyd::output::{FlushPolicy, OutputSink, RecordSummary, RecordingSink};
 use gvf_safetyd::run::HandOverSource;
 use gvf_safetyd::run::StopSignal;
 use gvf_safetyd::run::{Clock, MonotonicClock};
@@ -103,8 +104,52 @@ pub struct LoopResult {
     pub fail_safe_entries: u64,
     /// cyclictest beside it.
     pub cyclictest: Option<Cyclictest>,
+    /// The run's record, when the variant writes one.
+    pub record: Option<RecordRun>,
     /// Where the `.hgrm` files are.
     pub hgrm_dir: PathBuf,
+}
+
+/// What the record writer of a recording run did.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordRun {
+    /// Timed flush interval, ms (`None`: flushed only when its 1 MiB buffer is full).
+    pub flush_interval_ms: Option<u64>,
+    /// `fdatasync` after every this many flushes (0 = never).
+    pub sync_every_flushes: u32,
+    /// Record file size at the end, bytes (the file is deleted after the run).
+    pub bytes: u64,
+    /// Events written.
+    pub events: u64,
+    /// Events dropped (writer behind).
+    pub dropped: u64,
+    /// Timed flushes that wrote something.
+    pub flushes: u64,
+    /// Longest timed flush, µs.
+    pub flush_max_us: u64,
+    /// `fdatasync` calls.
+    pub syncs: u64,
+    /// Longest `fdatasync`, µs.
+    pub sync_max_us: u64,
+    /// Mean `fdatasync`, µs.
+    pub sync_mean_us: f64,
+}
+
+impl RecordRun {
+    fn new(policy: FlushPolicy, bytes: u64, s: &RecordSummary) -> Self {
+        Self {
+            flush_interval_ms: policy.interval.map(|i| i.as_millis() as u64),
+            sync_every_flushes: policy.sync_every_flushes,
+            bytes,
+            events: s.events,
+            dropped: s.dropped,
+            flushes: s.flushes,
+            flush_max_us: s.flush_max_us,
+            syncs: s.syncs,
+            sync_max_us: s.sync_max_us,
+            sync_mean_us: s.sync_total_us as f64 / s.syncs.max(1) as f64,
+        }
+    }
 }
 
 fn set_nice(nice: i32) {
@@ -115,7 +160,9 @@ fn set_nice(nice: i32) {
     }
 }
 
-/// The feeder: plays `log` in real time from `start_us` into `handover`, looping, until `stop`.
+/// The feeder: plays `log` in real time from `start_us` into `handover`, looping, until `stop`;
+/// with `keep_raw` every message keeps its encoded bytes for the record, as the receive thread
+/// of a recording daemon does.
 fn spawn_feeder(
     log: PathBuf,
     decoder: InputDecoder,
@@ -123,6 +170,7 @@ fn spawn_feeder(
     clock: Arc<MonotonicClock>,
     start_us: i64,
     stop: Arc<StopSignal>,
+    keep_raw: bool,
 ) -> std::thread::JoinHandle<Result<(u64, usize)>> {
     std::thread::Builder::new()
         .name("bench-feed".into())
@@ -153,6 +201,9 @@ fn spawn_feeder(
                                 max_points = max_points.max(cloud.x.len());
                             }
                             InputMsg::Ego { ego, .. } => ego.utime = now,
+                        }
+                        if keep_raw {
+                            msg.set_raw(ev.data.clone());
                         }
                         fed += 1;
                         for _ in 0..handover.push(msg) {
@@ -259,6 +310,8 @@ pub struct LoopOptions {
     pub cyclictest: bool,
     /// The daemon's loop as configured, or with one of its timing aids off.
     pub variant: LoopVariant,
+    /// Where a recording variant writes its record (deleted after the run).
+    pub work_dir: PathBuf,
 }
 
 /// Which timing aids of the tick loop a run uses (none of them changes an output), or ONNX
@@ -274,15 +327,51 @@ pub enum LoopVariant {
     /// `models.engine = "onnxruntime"` (the networks in ONNX Runtime sessions instead of
     /// plain Rust).
     OrtEngine,
+    /// Writing the run's record with the writer flushing only when its 1 MiB buffer is full
+    /// (no timed flush).
+    RecordUntimed,
+    /// Writing the run's record flushed every `record.flush_interval_ms` (the daemon's
+    /// `run --record`).
+    Record,
+    /// As [`LoopVariant::Record`], with an `fdatasync` after every flush
+    /// (`record.sync_every_flushes = 1`).
+    RecordSync,
 }
 
 impl LoopVariant {
     /// The comparison variants (every one but the daemon's own).
-    pub const COMPARISONS: [LoopVariant; 3] = [
+    pub const COMPARISONS: [LoopVariant; 6] = [
         LoopVariant::NoWarmUp,
         LoopVariant::NoSpin,
         LoopVariant::OrtEngine,
+        LoopVariant::RecordUntimed,
+        LoopVariant::Record,
+        LoopVariant::RecordSync,
     ];
+
+    /// The three recording variants, in the order `--compare-record` runs them.
+    pub const RECORDING: [LoopVariant; 3] = [
+        LoopVariant::RecordUntimed,
+        LoopVariant::Record,
+        LoopVariant::RecordSync,
+    ];
+
+    /// How a recording variant's writer flushes under `config`; `None`: no record.
+    pub fn record_policy(self, config: &Config) -> Option<FlushPolicy> {
+        let timed = FlushPolicy::from_config(&config.record);
+        match self {
+            LoopVariant::RecordUntimed => Some(FlushPolicy {
+                interval: None,
+                sync_every_flushes: 0,
+            }),
+            LoopVariant::Record => Some(timed),
+            LoopVariant::RecordSync => Some(FlushPolicy {
+                sync_every_flushes: 1,
+                ..timed
+            }),
+            _ => None,
+        }
+    }
 
     /// Label suffix and directory suffix of a comparison run; `None` for the daemon's own.
     pub fn suffix(self) -> Option<(&'static str, &'static str)> {
@@ -291,6 +380,13 @@ impl LoopVariant {
             LoopVariant::NoWarmUp => Some(("no warm-up", "no-warm-up")),
             LoopVariant::NoSpin => Some(("no spin", "no-spin")),
             LoopVariant::OrtEngine => Some(("onnxruntime engine", "onnxruntime-engine")),
+            LoopVariant::RecordUntimed => {
+                Some(("record, flushed when its buffer is full", "record-untimed"))
+            }
+            LoopVariant::Record => Some(("record, timed flush", "record-timed")),
+            LoopVariant::RecordSync => {
+                Some(("record, timed flush and fdatasync", "record-fdatasync"))
+            }
         }
     }
 
@@ -337,6 +433,7 @@ pub fn run_one(
         LoopVariant::OrtEngine => {
             config.models.engine = gvf_safetyd::model::InferenceEngine::Onnxruntime
         }
+        LoopVariant::RecordUntimed | LoopVariant::Record | LoopVariant::RecordSync => {}
     }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);
@@ -355,7 +452,28 @@ pub fn run_one(
         config.tick.input_queue_max_points,
     );
     let stop = Arc::new(StopSignal::new());
-    let mut sink = CountingSink::default();
+    let mut counting = CountingSink::default();
+    let policy = o.variant.record_policy(&config);
+    let record_path = o.work_dir.join(format!(
+        "record-{}.lcmlog",
+        dir.file_name().unwrap_or_default().to_string_lossy()
+    ));
+    let mut recording = match policy {
+        Some(p) => {
+            std::fs::create_dir_all(&o.work_dir)?;
+            Some(RecordingSink::create_with(
+                CountingSink::default(),
+                &record_path,
+                &config,
+                p,
+            )?)
+        }
+        None => None,
+    };
+    let sink: &mut dyn OutputSink = match recording.as_mut() {
+        Some(r) => r,
+        None => &mut counting,
+    };
     let mut telemetry = Telemetry::new();
 
     // cyclictest and the priority first: spawning a process can take seconds with a cold page
@@ -375,6 +493,7 @@ pub fn run_one(
         clock.clone(),
         start_us - period_us,
         stop.clone(),
+        policy.is_some(),
     );
     let end_us = start_us + (o.duration_s * 1e6).round() as i64;
     let wall = Instant::now();
@@ -389,12 +508,21 @@ pub fn run_one(
         }),
         events: None,
     }
-    .run(start_us, 0, &mut source, &mut sink, &mut telemetry)?;
+    .run(start_us, 0, &mut source, sink, &mut telemetry)?;
     let duration_s = wall.elapsed().as_secs_f64();
     stop.request();
     let (fed, max_points) = feeder
         .join()
         .map_err(|_| anyhow::anyhow!("feeder thread panicked"))??;
+    let record = match (recording, policy) {
+        (Some(r), Some(p)) => {
+            let (_, summary) = r.finish()?;
+            let bytes = std::fs::metadata(&record_path)?.len();
+            std::fs::remove_file(&record_path)?;
+            Some(RecordRun::new(p, bytes, &summary))
+        }
+        _ => None,
+    };
     let cyclictest = match cyc {
         Some((child, command)) => {
             let out = child.wait_with_output().context("wait for cyclictest")?;
@@ -440,6 +568,7 @@ pub fn run_one(
         dropped: input.dropped + counts.latch_dropped,
         fail_safe_entries: counts.fail_safe_entries,
         cyclictest,
+        record,
         hgrm_dir: dir,
     };
     print(&r);
@@ -465,6 +594,21 @@ fn print(r: &LoopResult) {
     println!("{}", pct_line("wake-up jitter", "µs", &r.jitter_us));
     for (name, p) in &r.stages_us {
         println!("{}", pct_line(&format!("  stage {name}"), "µs", p));
+    }
+    if let Some(w) = &r.record {
+        println!(
+            "  record: {} events ({} bytes), {} dropped; flush every {} ms, fdatasync every {} flushes; {} flushes (longest {} µs), {} fdatasync (mean {:.0} µs, longest {} µs)",
+            w.events,
+            w.bytes,
+            w.dropped,
+            w.flush_interval_ms.map_or("(none)".into(), |m| m.to_string()),
+            w.sync_every_flushes,
+            w.flushes,
+            w.flush_max_us,
+            w.syncs,
+            w.sync_mean_us,
+            w.sync_max_us
+        );
     }
     if let Some(c) = &r.cyclictest {
         println!(
