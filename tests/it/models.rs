@@ -1,7 +1,8 @@
 //! GVF models: the ONNX export passes `onnx.checker` (full check), ONNX Runtime (Rust `ort` and
 //! Python onnxruntime) reproduces candle's outputs within 1e-5 at batch 1 and 21, a tiny TD(0)
 //! run in the simulator lowers the error against Monte-Carlo returns, the shipped cards'
-//! sha256 and schemas match the files in `models/`, the daemon's `GvfModel` with either engine
+//! sha256 and schemas match the files in `models/`, the native forward pass agrees with ONNX
+//! Runtime within 1e-6 at every batch size 1–64, the daemon's `GvfModel` with either engine
 //! (ONNX Runtime, native) equals candle on the shipped models, and the native engine refuses a
 //! graph it does not implement.
 
@@ -9,6 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use gvf_core::cumulant::{Cumulant, GAMMAS};
+use gvf_core::mlp::{layers_from_onnx, Mlp};
 use gvf_core::policy_params::{BehaviourPolicyParams, TargetPolicyParams};
 use gvf_tests::{venv_python, workspace_bin, workspace_root};
 use gvf_train::card::{read_card, verify_card};
@@ -182,6 +184,53 @@ fn onnx_runtime_matches_candle_at_batch_1_and_21() {
                 &py,
             );
         }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The native forward pass (`gvf_core::mlp::Mlp`: the daemon's `native` engine, and the
+/// experiments' batched predictor with it) against ONNX Runtime on the same file, at every batch
+/// size from 1 to 64 (one matrix product per layer and batch), on the shipped models and random
+/// exported ones: within 1e-6.
+#[test]
+fn native_pass_matches_onnx_runtime_at_every_batch_size_up_to_64() {
+    const BATCH_TOL: f32 = 1e-6;
+    let dir = temp_dir("native_batches");
+    let env = ort_env();
+    let mut paths: Vec<PathBuf> = random_models(&dir).into_iter().map(|(p, _)| p).collect();
+    paths.extend(shipped_models());
+    assert!(paths.len() >= 4, "{paths:?}");
+    for (k, path) in paths.iter().enumerate() {
+        let bytes = std::fs::read(path).unwrap();
+        let mut mlp = Mlp::new(layers_from_onnx(&bytes).unwrap()).unwrap();
+        let f = mlp.inputs();
+        let mut session = Session::builder(&env)
+            .and_then(|b| Ok(b.with_intra_threads(1)?))
+            .and_then(|mut b| b.commit_from_memory(&bytes))
+            .unwrap();
+        let x = inputs(64, f, 500 + k as u64);
+        let mut worst = 0.0f32;
+        for n in 1..=64 {
+            let input = TensorRef::from_array_view(([n, f], &x[..n * f])).unwrap();
+            let outputs = session.run(ort::inputs![INPUT_NAME => input]).unwrap();
+            let (_, want) = outputs[OUTPUT_NAME].try_extract_tensor::<f32>().unwrap();
+            let mut got = vec![f32::NAN; n * 3];
+            mlp.forward(&x, n, &mut got);
+            assert_eq!(want.len(), got.len());
+            for (g, w) in got.iter().zip(want) {
+                let d = (g - w).abs();
+                assert!(
+                    d <= BATCH_TOL,
+                    "{} batch {n}: native {g} vs ONNX Runtime {w} (|diff| {d:.2e})",
+                    path.display()
+                );
+                worst = worst.max(d);
+            }
+        }
+        eprintln!(
+            "{}: max |native - ORT| over batches 1-64: {worst:.2e}",
+            path.display()
+        );
     }
     std::fs::remove_dir_all(&dir).ok();
 }

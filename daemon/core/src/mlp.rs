@@ -1,21 +1,23 @@
-//! The GVF network's forward pass in Rust (nalgebra), and its weights read from the shipped ONNX
+//! The GVF network's forward pass in Rust, and its weights read from the shipped ONNX
 //! graph (`Gemm(transB=1)` + `Relu` per hidden layer, `Gemm` + `Sigmoid` head, as
 //! `gvf_train`'s exporter writes it).
 //!
 //! The daemon's `native` inference engine runs this instead of an ONNX Runtime session (after
 //! checking at load that both give the same predictions); the benchmarks time it as the floor
 //! of a batch-1 inference; the trainer reads its exported files back through
-//! [`layers_from_onnx`]. [`Mlp::forward`] uses only buffers allocated in [`Mlp::new`]; each
-//! layer is one nalgebra `gemv` (column-major weights, so the products run as vectorised
-//! column updates rather than one sequential dot-product chain per output).
+//! [`layers_from_onnx`]. [`Mlp::forward`] uses only buffers allocated in [`Mlp::new`]; a batch
+//! of rows (the controllers' sweep of candidate actions) runs as one matrix product per layer
+//! (`product`), with the same result for a row whatever the batch.
 
 use std::collections::HashMap;
-
-use nalgebra::{DMatrix, DVector};
 
 use onnx_protobuf::{Message, ModelProto, TensorProto};
 
 use crate::model_card::{INPUT_NAME, OUTPUT_NAME};
+
+mod product;
+
+use product::PaddedLayer;
 
 /// One affine layer's parameters as plain numbers: `weight` is row-major `[out, in]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,21 +47,16 @@ fn unsupported(msg: impl Into<String>) -> MlpError {
     MlpError::Unsupported(msg.into())
 }
 
-/// One layer as [`Mlp::forward`] runs it.
-#[derive(Debug, Clone)]
-struct Layer {
-    /// `[out, in]` weights as a (column-major) nalgebra matrix.
-    weight: DMatrix<f32>,
-    /// `[out]`.
-    bias: Vec<f32>,
-}
+/// Samples per block of [`Mlp::forward`]: a larger batch runs as several blocks.
+pub const BLOCK_ROWS: usize = 64;
 
-/// A ReLU MLP with a sigmoid head, with its two scratch vectors allocated up front.
+/// A ReLU MLP with a sigmoid head, with its two scratch blocks allocated up front.
 #[derive(Debug, Clone)]
 pub struct Mlp {
-    layers: Vec<Layer>,
-    a: DVector<f32>,
-    b: DVector<f32>,
+    layers: Vec<PaddedLayer>,
+    /// Each `[rows, BLOCK_ROWS]` column-major, rows the widest padded layer output.
+    a: Vec<f32>,
+    b: Vec<f32>,
 }
 
 impl Mlp {
@@ -92,36 +89,31 @@ impl Mlp {
                 )));
             }
         }
-        let width = layers
+        let layers: Vec<PaddedLayer> = layers
             .iter()
-            .map(|l| l.out_dim.max(l.in_dim))
-            .max()
-            .unwrap_or(1);
-        let layers = layers
-            .into_iter()
-            .map(|l| Layer {
-                weight: DMatrix::from_row_slice(l.out_dim, l.in_dim, &l.weight),
-                bias: l.bias,
-            })
+            .map(|l| PaddedLayer::new(l.in_dim, l.out_dim, &l.weight, &l.bias))
             .collect();
+        let rows = layers.iter().map(|l| l.rows).max().unwrap_or(1);
         Ok(Self {
             layers,
-            a: DVector::zeros(width),
-            b: DVector::zeros(width),
+            a: vec![0.0; rows * BLOCK_ROWS],
+            b: vec![0.0; rows * BLOCK_ROWS],
         })
     }
 
     /// Input width F.
     pub fn inputs(&self) -> usize {
-        self.layers[0].weight.ncols()
+        self.layers[0].in_dim
     }
 
     /// Output width H.
     pub fn outputs(&self) -> usize {
-        self.layers[self.layers.len() - 1].weight.nrows()
+        self.layers[self.layers.len() - 1].out_dim
     }
 
-    /// Forward `rows` rows of `input` (row-major `[rows, F]`) into `out` (`[rows, H]`).
+    /// Forward `rows` rows of `input` (row-major `[rows, F]`) into `out` (`[rows, H]`), in blocks
+    /// of up to [`BLOCK_ROWS`] rows, one matrix product per layer and block. Each row's outputs
+    /// are the same bits whatever the batch size.
     ///
     /// # Panics
     /// If `input` or `out` is shorter than `rows` rows.
@@ -129,36 +121,32 @@ impl Mlp {
         let f = self.inputs();
         let h = self.outputs();
         assert!(input.len() >= rows * f && out.len() >= rows * h);
-        let last = self.layers.len() - 1;
         let Self { layers, a, b } = self;
-        for r in 0..rows {
-            a.as_mut_slice()[..f].copy_from_slice(&input[r * f..(r + 1) * f]);
-            for (k, l) in layers.iter().enumerate() {
-                let (n_in, n_out) = (l.weight.ncols(), l.weight.nrows());
-                {
-                    let x = a.rows(0, n_in);
-                    let mut y = b.rows_mut(0, n_out);
-                    y.copy_from_slice(&l.bias);
-                    // y = W·x + bias. With β = 1 a NaN in x or in y reaches y (nalgebra skips
-                    // the old y only for β = 0).
-                    y.gemv(1.0, &l.weight, &x, 1.0);
-                }
-                for s in &mut b.as_mut_slice()[..n_out] {
-                    // `s < 0` rather than `max`: a NaN input stays NaN through every layer, so
-                    // the caller sees a non-finite prediction instead of a made-up one. (The
-                    // daemon's features never hold NaN: normalisation maps non-finite values
-                    // to 0. Both engines are tested to carry a NaN input to the output.)
-                    *s = if k == last {
-                        1.0 / (1.0 + (-*s).exp())
-                    } else if *s < 0.0 {
-                        0.0
-                    } else {
-                        *s
-                    };
-                }
+        let (first, rest) = layers.split_first().expect("at least one layer");
+        for r0 in (0..rows).step_by(BLOCK_ROWS) {
+            let n = BLOCK_ROWS.min(rows - r0);
+            // Row-major `[n, F]` is column-major `[F, n]`: the first layer reads the input
+            // in place.
+            product::affine(first, &input[r0 * f..], f, n, a, !rest.is_empty());
+            let mut ld = first.rows;
+            for (k, l) in rest.iter().enumerate() {
+                product::affine(l, a, ld, n, b, k + 1 < rest.len());
                 std::mem::swap(a, b);
+                ld = l.rows;
             }
-            out[r * h..(r + 1) * h].copy_from_slice(&a.as_slice()[..h]);
+            for (o, y) in out[r0 * h..(r0 + n) * h]
+                .chunks_exact_mut(h)
+                .zip(a.chunks_exact(ld))
+            {
+                for (o, s) in o.iter_mut().zip(y) {
+                    // A hidden layer's ReLU is `s < 0` rather than `max`, so a NaN input stays
+                    // NaN through every layer and the caller sees a non-finite prediction
+                    // instead of a made-up one. (The daemon's features never hold NaN:
+                    // normalisation maps non-finite values to 0. Both engines are tested to
+                    // carry a NaN input to the output.)
+                    *o = 1.0 / (1.0 + (-*s).exp());
+                }
+            }
         }
     }
 }
@@ -336,6 +324,89 @@ mod tests {
         assert_eq!(y, [sig(4.5), sig(-2.5)]);
         mlp.forward(&[f32::NAN, 0.0], 1, &mut y);
         assert!(y[0].is_nan(), "a NaN feature must not come out finite");
+    }
+
+    /// Each output as a plain sum: the products in input order, fused, from 0, then the bias.
+    fn reference(layers: &[LayerWeights], row: &[f32]) -> Vec<f32> {
+        let mut x = row.to_vec();
+        for (k, l) in layers.iter().enumerate() {
+            x = (0..l.out_dim)
+                .map(|i| {
+                    let mut s = 0.0f32;
+                    for (w, v) in l.weight[i * l.in_dim..][..l.in_dim].iter().zip(&x) {
+                        s = w.mul_add(*v, s);
+                    }
+                    let s = s + l.bias[i];
+                    if k + 1 == layers.len() {
+                        1.0 / (1.0 + (-s).exp())
+                    } else if s < 0.0 {
+                        0.0
+                    } else {
+                        s
+                    }
+                })
+                .collect();
+        }
+        x
+    }
+
+    /// Deterministic values in [-scale, scale].
+    fn values(n: usize, seed: u32, scale: f32) -> Vec<f32> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                ((s >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0) * scale
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_batch_size_gives_each_row_the_bits_of_the_plain_sum() {
+        // Widths off the tiles' multiples (13 in, 20 and 9 hidden, 3 out) and batches past
+        // one block, so every tile shape and the row padding are used.
+        let dims = [13, 20, 9, 3];
+        let layers: Vec<LayerWeights> = dims
+            .windows(2)
+            .enumerate()
+            .map(|(k, d)| {
+                let (i, o) = (d[0], d[1]);
+                layer(
+                    i,
+                    o,
+                    values(i * o, 7 + k as u32, 0.6),
+                    values(o, 70 + k as u32, 0.3),
+                )
+            })
+            .collect();
+        let mut mlp = Mlp::new(layers.clone()).unwrap();
+        let rows = 2 * BLOCK_ROWS + 5;
+        let input = values(rows * 13, 3, 2.0);
+        let want: Vec<f32> = input
+            .chunks(13)
+            .flat_map(|r| reference(&layers, r))
+            .collect();
+        assert!(
+            want.iter().any(|v| (v - want[0]).abs() > 1e-3),
+            "outputs vary"
+        );
+        for n in 1..=rows {
+            let mut got = vec![f32::NAN; n * 3];
+            mlp.forward(&input, n, &mut got);
+            let same = got
+                .iter()
+                .zip(&want)
+                .all(|(g, w)| g.to_bits() == w.to_bits());
+            assert!(same, "batch {n}: {got:?} vs {:?}", &want[..n * 3]);
+        }
+        // A NaN in one row of a batch reaches that row's outputs only.
+        let mut x = input[..4 * 13].to_vec();
+        x[2 * 13 + 5] = f32::NAN;
+        let mut y = [0.0; 12];
+        mlp.forward(&x, 4, &mut y);
+        for (r, o) in y.chunks(3).enumerate() {
+            assert_eq!(o.iter().all(|v| v.is_nan()), r == 2, "row {r}: {o:?}");
+        }
     }
 
     #[test]
