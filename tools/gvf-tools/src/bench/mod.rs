@@ -5,6 +5,7 @@
 
 mod bus;
 mod common;
+mod gemv_rows;
 mod replay;
 mod stages;
 mod tick_loop;

@@ -30,6 +30,7 @@ use super::common::{
     daemon_config, ns_histogram, pct, pct_header, pct_line, record, write_hgrm, ModelSet, Pct,
     LIDAR_ID,
 };
+use super::gemv_rows::GemvRows;
 
 /// Point counts of the box-pass targets.
 pub const LIDAR_POINTS: usize = 131_072;
@@ -400,7 +401,12 @@ fn stage(stages: &mut Vec<StageResult>, name: &str, h: &Histogram<u64>) {
     });
 }
 
-/// Inference: daemon GvfModel (batch 1), ORT session batch 1 and 21, native batch 1 and 21.
+/// Batch sizes of the inference stages: one row (the daemon's tick), the fuzzy controller's
+/// sweep of 21 candidate actions on one model, and two such sweeps.
+pub const INFERENCE_BATCHES: [usize; 3] = [1, 21, 42];
+
+/// Inference at each of [`INFERENCE_BATCHES`]: the daemon's GvfModel (batch 1), a plain ORT
+/// session, the native pass and the per-row `gemv` reference, interleaved.
 #[allow(clippy::too_many_arguments)]
 fn inference(
     env: &ort::environment::Environment,
@@ -423,9 +429,10 @@ fn inference(
     let layers = gvf_core::mlp::layers_from_onnx(&bytes)?;
     let shapes = layers.iter().map(|l| (l.in_dim, l.out_dim)).collect();
     let f = features.len();
+    let mut rows_ref = GemvRows::new(&layers);
     let mut native = gvf_core::mlp::Mlp::new(layers)?;
     let mut out_daemon = [0f32; NUM_HORIZONS];
-    for batch in [1usize, 21] {
+    for batch in INFERENCE_BATCHES {
         let mut ort_run = OrtRunner::new(env, &bytes, batch, f)?;
         for r in 0..batch {
             for (i, v) in features.iter().enumerate() {
@@ -434,47 +441,45 @@ fn inference(
             }
         }
         let input = ort_run.input.clone();
-        let (mut o_ort, mut o_nat) = (
-            vec![0f32; batch * NUM_HORIZONS],
-            vec![0f32; batch * NUM_HORIZONS],
-        );
-        let (mut h_ort, mut h_nat, mut h_daemon) = (ns_histogram(), ns_histogram(), ns_histogram());
+        let out = || vec![0f32; batch * NUM_HORIZONS];
+        let (mut o_ort, mut o_nat, mut o_ref) = (out(), out(), out());
+        let [mut h_ort, mut h_nat, mut h_ref, mut h_daemon] = [(); 4].map(|()| ns_histogram());
         let warm = reps / 10 + 1;
         for i in 0..reps + warm {
-            // The three calls take turns at going first, so none of them always finds the
-            // caches as another one (ORT's code) left them.
-            let (mut a, mut b, mut d) = (0i64, 0i64, 0i64);
-            for k in 0..3 {
-                match (i + k) % 3 {
-                    0 => {
-                        let t = Instant::now();
-                        ort_run.run(&mut o_ort)?;
-                        a = t.elapsed().as_nanos() as i64;
-                    }
-                    1 => {
-                        let t = Instant::now();
-                        native.forward(black_box(&input), batch, &mut o_nat);
-                        black_box(&o_nat);
-                        b = t.elapsed().as_nanos() as i64;
-                    }
-                    _ if batch == 1 => {
-                        let t = Instant::now();
-                        model.predict(black_box(features), &mut out_daemon)?;
-                        d = t.elapsed().as_nanos() as i64;
-                    }
+            // The calls take turns at going first, so none of them always finds the caches as
+            // another one (ORT's code) left them.
+            let mut t_ns = [0i64; 4];
+            for k in 0..4 {
+                let which = (i + k) % 4;
+                let t = Instant::now();
+                match which {
+                    0 => ort_run.run(&mut o_ort)?,
+                    1 => native.forward(black_box(&input), batch, &mut o_nat),
+                    2 => rows_ref.forward(black_box(&input), batch, &mut o_ref),
+                    _ if batch == 1 => model.predict(black_box(features), &mut out_daemon)?,
                     _ => {}
                 }
+                black_box((&o_nat, &o_ref));
+                t_ns[which] = t.elapsed().as_nanos() as i64;
             }
             if i >= warm {
-                record(&mut h_ort, a);
-                record(&mut h_nat, b);
+                record(&mut h_ort, t_ns[0]);
+                record(&mut h_nat, t_ns[1]);
+                record(&mut h_ref, t_ns[2]);
                 if batch == 1 {
-                    record(&mut h_daemon, d);
+                    record(&mut h_daemon, t_ns[3]);
                 }
             }
         }
         for (x, y) in o_ort.iter().zip(&o_nat) {
             *max_diff = max_diff.max((x - y).abs());
+        }
+        // The reference sums unfused in another order: rounding apart, the same network.
+        let tol = gvf_safetyd::model::NATIVE_TOLERANCE;
+        let diffs = || o_nat.iter().zip(&o_ref).map(|(x, y)| (x - y).abs());
+        if diffs().any(|d| d.is_nan() || d > tol) {
+            let off = diffs().fold(0.0f32, f32::max);
+            bail!("batch {batch}: the native pass is {off:e} off the per-row gemv reference");
         }
         if batch == 1 {
             for (x, y) in out_daemon.iter().zip(&o_nat) {
@@ -489,9 +494,19 @@ fn inference(
         }
         stage(stages, &format!("inference ORT, batch {batch}"), &h_ort);
         stage(stages, &format!("inference native, batch {batch}"), &h_nat);
+        stage(
+            stages,
+            &format!("inference per-row gemv reference, batch {batch}"),
+            &h_ref,
+        );
         write_hgrm(hgrm_dir, &format!("inference_ort_b{batch}_ns"), &h_ort)?;
         write_hgrm(hgrm_dir, &format!("inference_native_b{batch}_ns"), &h_nat)?;
-        let n = pct(&h_nat);
+        write_hgrm(
+            hgrm_dir,
+            &format!("inference_gemv_rows_b{batch}_ns"),
+            &h_ref,
+        )?;
+        let (o, n, g) = (pct(&h_ort), pct(&h_nat), pct(&h_ref));
         if batch == 1 {
             // The verdict at batch 1 is the daemon's own call (bound input and output).
             ratios.push(Ratio::of(
@@ -502,18 +517,32 @@ fn inference(
             ));
             ratios.push(Ratio::of(
                 "inference ORT (plain session run) / native, batch 1".into(),
-                &pct(&h_ort),
+                &o,
                 &n,
                 None,
             ));
         } else {
             ratios.push(Ratio::of(
                 format!("inference ORT / native, batch {batch}"),
-                &pct(&h_ort),
+                &o,
                 &n,
                 Some(1.5),
             ));
+            // The controllers' sweeps: the native pass must be no slower than ORT's GEMM.
+            ratios.push(Ratio::of(
+                format!("inference native / ORT, batch {batch}"),
+                &n,
+                &o,
+                (batch == 21).then_some(1.0),
+            ));
         }
+        // Batch 1 must not lose to the per-row pass (the batched pass's one-row tiles).
+        ratios.push(Ratio::of(
+            format!("inference native / per-row gemv reference, batch {batch}"),
+            &n,
+            &g,
+            (batch == 1).then_some(1.05),
+        ));
     }
     Ok(shapes)
 }
@@ -592,9 +621,10 @@ fn control(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
 /// - `point_cloud_t` decode of the same clouds (the receive thread's work);
 /// - features (gvf_core `FeatureBuilder`);
 /// - GVF inference through ONNX Runtime (the daemon's `GvfModel::predict` at batch 1, which is the
-///   batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a native
-///   forward pass of the same weights (`gvf_core::mlp::Mlp`, one nalgebra `gemv` per layer read
-///   back from the ONNX file; the daemon's `native` engine runs the same code);
+///   batch-1 verdict, and a plain session with the daemon's options at batch 1, 21 and 42) vs a
+///   native forward pass of the same weights (`gvf_core::mlp::Mlp`, one matrix product per layer,
+///   read back from the ONNX file; the daemon's `native` engine runs the same code), and the
+///   per-row `gemv` pass it replaced as a reference;
 /// - controller (rule, Alg. 3), supervisor and rear alert.
 ///
 /// Sub-µs stages are timed in batches of calls (the clock's own cost would swamp a single call);
