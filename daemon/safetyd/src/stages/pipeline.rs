@@ -268,6 +268,11 @@ impl Pipeline {
         &self.perception_out
     }
 
+    /// The last tick's feature rows (front, rear, speed), as the models saw them.
+    pub fn features(&self) -> &Features {
+        &self.features_out
+    }
+
     /// The last tick's latched inputs and their ages.
     pub fn latched(&self) -> &LatchOutput {
         &self.latch_out

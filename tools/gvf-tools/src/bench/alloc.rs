@@ -1,10 +1,13 @@
-//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline, counted by a
-//! `malloc` interposer (Rust and ONNX Runtime alike) and by a counting `#[global_allocator]` (Rust
-//! only), as `docs/BENCHMARKS.md` describes. It is its own binary so that no other command runs on
+//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline (alone, and
+//! followed by a sweeping controller), counted by a `malloc` interposer (Rust and ONNX Runtime
+//! alike) and by a counting `#[global_allocator]` (Rust only), as `docs/BENCHMARKS.md` describes. It is its own binary so that no other command runs on
 //! the interposed allocator; `gvf-tools bench alloc` starts it and reads its JSON line.
 
 #[allow(dead_code)]
 mod common;
+#[allow(dead_code)]
+#[path = "../experiments/predictor.rs"]
+mod predictor;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -13,6 +16,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::{Context, Result};
+use gvf_baselines::controller::{ControlOutput, Controller, Observation};
+use gvf_baselines::fuzzy::{FuzzyController, FuzzyParams, CANDIDATES};
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::Cumulant;
 use gvf_safetyd::input::{InputCounters, InputDecoder};
@@ -207,6 +212,59 @@ impl OutputSink for NullSink {
     }
 }
 
+/// The experiments' fuzzy controller after each pipeline tick: its sweep of [`CANDIDATES`]
+/// target speeds through the front, speed and rear models (three batched calls of 21 rows) on
+/// the tick's feature rows.
+struct Sweep {
+    controller: FuzzyController,
+    predictor: predictor::GvfPredictor,
+    out: ControlOutput,
+    prev_action_mps: f64,
+}
+
+impl Sweep {
+    fn new(
+        env: &ort::environment::Environment,
+        models: &common::ModelSet,
+        engine: InferenceEngine,
+    ) -> Result<Self> {
+        let dir = models.cards[0]
+            .parent()
+            .context("model card without a directory")?;
+        Ok(Self {
+            controller: FuzzyController::new(FuzzyParams::target_speed(35.0)),
+            predictor: predictor::GvfPredictor::load(env, dir, engine)?,
+            out: ControlOutput::default(),
+            prev_action_mps: 20.0,
+        })
+    }
+
+    /// One controller step on the pipeline's last tick.
+    fn step(&mut self, pipeline: &Pipeline, now_us: i64) -> Result<()> {
+        self.predictor.set_state(pipeline.features());
+        let ego_speed_mps = pipeline
+            .latched()
+            .ego
+            .as_ref()
+            .map_or(0.0, |l| l.ego.speed_mps);
+        let obs = Observation {
+            ego_speed_mps,
+            ego_accel_mps2: 0.0,
+            front: None,
+            prev_action: self.prev_action_mps,
+            set_speed_mps: 30.0,
+            dt_s: 0.05,
+        };
+        self.controller
+            .process(now_us, &obs, &mut self.predictor, &mut self.out)?;
+        self.prev_action_mps = match self.out.command {
+            gvf_baselines::controller::Command::TargetSpeedMps(v) => v,
+            _ => self.prev_action_mps,
+        };
+        Ok(())
+    }
+}
+
 /// Per-tick allocation counts of one (log, sink) case.
 #[derive(Debug, Clone, Serialize)]
 struct Case {
@@ -214,6 +272,9 @@ struct Case {
     engine: InferenceEngine,
     log: String,
     sink: String,
+    /// What runs after the pipeline in the counted window: nothing (`None`), or the fuzzy
+    /// controller's sweep.
+    sweep: Option<String>,
     ticks: u64,
     allocs_total: u64,
     allocs_per_tick_mean: f64,
@@ -260,6 +321,7 @@ fn run_case(
     sink: &mut dyn OutputSink,
     sink_name: &str,
     ticks: u64,
+    mut sweep: Option<&mut Sweep>,
 ) -> Result<Case> {
     const WARM: u64 = 100;
     let mut config = common::daemon_config(models, 20.0, lidar);
@@ -291,7 +353,13 @@ fn run_case(
             tick: k as i64,
             now_us,
         };
-        let ((), [a, f, b, ra]) = count(|| pipeline.tick(&ctx, &mut *sink, None, &mut telemetry));
+        let (swept, [a, f, b, ra]) = count(|| {
+            pipeline.tick(&ctx, &mut *sink, None, &mut telemetry);
+            sweep
+                .as_deref_mut()
+                .map_or(Ok(()), |s| s.step(&pipeline, now_us))
+        });
+        swept?;
         if k >= WARM {
             rust_total += ra;
             rust_max = rust_max.max(ra);
@@ -311,6 +379,9 @@ fn run_case(
         engine,
         log: label.into(),
         sink: sink_name.into(),
+        sweep: sweep.is_some().then(|| {
+            format!("fuzzy controller, {CANDIDATES} candidates x front, speed and rear models")
+        }),
         ticks: n,
         allocs_total: total,
         allocs_per_tick_mean: total as f64 / nf,
@@ -366,7 +437,7 @@ fn main() -> Result<()> {
         for (label, log, lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
             let case = |sink: &mut dyn OutputSink, sink_name: &str| {
                 run_case(
-                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks,
+                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks, None,
                 )
             };
             cases.push(case(&mut NullSink, "discard")?);
@@ -377,6 +448,22 @@ fn main() -> Result<()> {
                 )?);
             }
         }
+    }
+    // A sweeping controller after each tick (radar, discarding sink), with either engine.
+    for engine in [InferenceEngine::Onnxruntime, InferenceEngine::Native] {
+        let mut sweep = Sweep::new(&env, &models, engine)?;
+        cases.push(run_case(
+            &env,
+            &models,
+            engine,
+            "radar",
+            &radar,
+            false,
+            &mut NullSink,
+            "discard",
+            ticks,
+            Some(&mut sweep),
+        )?);
     }
     // Components alone.
     let mut parts = Vec::new();
@@ -423,8 +510,8 @@ fn main() -> Result<()> {
     };
     for c in &report.cases {
         eprintln!(
-            "alloc {:?} / {} / {}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
-            c.engine, c.log, c.sink, c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
+            "alloc {:?} / {} / {}{}: {} ticks, {:.2} allocations per tick (max {}, {} ticks with any; Rust {:.2}, max {}), {:.2} frees, {:.0} bytes per tick",
+            c.engine, c.log, c.sink, c.sweep.as_ref().map_or(String::new(), |s| format!(" + {s}")), c.ticks, c.allocs_per_tick_mean, c.allocs_per_tick_max, c.ticks_with_allocs,
             c.rust_allocs_per_tick_mean, c.rust_allocs_per_tick_max, c.frees_per_tick_mean, c.bytes_per_tick_mean
         );
     }

@@ -643,8 +643,12 @@ pub fn report(out_dir: &Path) -> Result<()> {
             // Results written before the field existed were measured when ONNX Runtime was the
             // default (and, before that, the only engine).
             let default_engine = r["default_engine"].as_str().unwrap_or("onnxruntime") == engine;
+            // A case with a sweeping controller after the pipeline names it.
+            let sweep = c["sweep"]
+                .as_str()
+                .map_or(String::new(), |w| format!(" + {w}"));
             let case = format!(
-                "{engine} engine{}, {} / {}",
+                "{engine} engine{}, {} / {}{sweep}",
                 if default_engine { " (the default)" } else { "" },
                 s(c, &["log"]),
                 s(c, &["sink"])
@@ -669,7 +673,7 @@ pub fn report(out_dir: &Path) -> Result<()> {
             let rust = rust.unwrap_or(f64::NAN);
             let _ = writeln!(
                 d,
-                "| {engine} | {} | {} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",
+                "| {engine} | {} | {}{sweep} | {} | {mean:.2} | {} | {} | {rust:.2} | {} | {:.2} | {:.0} |",
                 s(c, &["log"]),
                 s(c, &["sink"]),
                 s(c, &["ticks"]),

@@ -18,7 +18,7 @@ use gvf_sim::{CollisionKind, EgoCommand, World};
 use super::cases::Case;
 use super::controllers::{build, ControllerKind};
 use super::metrics::{summarise, EpisodeMetrics, TickSample, D_MIN_M, TAU_S};
-use super::predictor::OrtPredictor;
+use super::predictor::GvfPredictor;
 
 /// Tick period, s.
 pub const DT_S: f64 = 0.05;
@@ -67,7 +67,7 @@ pub fn run_episode(
     seed: u64,
     kind: ControllerKind,
     mpc_model: &LinearNextStateModel,
-    mut predictor: Option<&mut OrtPredictor>,
+    mut predictor: Option<&mut GvfPredictor>,
     record_trace: bool,
 ) -> Result<EpisodeOutput> {
     let spec = case.spec()?;

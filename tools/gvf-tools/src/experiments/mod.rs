@@ -27,7 +27,7 @@ use cases::{build_cases, CaseGroup};
 use controllers::{fit_mpc_model, ControllerKind};
 use episode::run_episode;
 use plots::write_fig4;
-use predictor::OrtPredictor;
+use predictor::GvfPredictor;
 use record::EpisodeRecord;
 use report::{write_csv, write_markdown, RunInfo};
 use trace::write_trace;
@@ -109,10 +109,15 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
     } else {
         None
     };
-    let mut predictors: Vec<Option<OrtPredictor>> = Vec::new();
+    let mut predictors: Vec<Option<GvfPredictor>> = Vec::new();
     for _ in 0..threads {
         predictors.push(match &env {
-            Some(e) => Some(OrtPredictor::load(e, &args.models)?),
+            // ONNX Runtime, as the recorded results were made.
+            Some(e) => Some(GvfPredictor::load(
+                e,
+                &args.models,
+                gvf_safetyd::model::InferenceEngine::Onnxruntime,
+            )?),
             None => None,
         });
     }

@@ -1,14 +1,18 @@
-//! The experiments' [`Predictor`]: the shipped GVFs through ONNX Runtime, batched
-//! ([`OrtPredictor`]).
+//! The experiments' [`Predictor`]: the shipped GVFs, batched, through ONNX Runtime or the
+//! native forward pass ([`GvfPredictor`]).
 
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 use gvf_baselines::predictor::{Head, PredictError, Predictor, HORIZONS};
 use gvf_core::cumulant::speed_from_prediction_mps;
+use gvf_core::features::FEATURE_CLIP;
+use gvf_core::mlp::{layers_from_onnx, Mlp};
 use gvf_core::model_card::{ModelCard, OUTPUT_NAME};
 use gvf_core::{Cumulant, FeatureSchema, Features, FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
-use gvf_safetyd::model::{load_card, sha256_hex};
+use gvf_safetyd::model::{
+    load_card, sha256_hex, InferenceEngine, NATIVE_PROBE_ROWS, NATIVE_TOLERANCE,
+};
 use ort::environment::Environment;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
@@ -17,6 +21,8 @@ use ort::value::TensorRef;
 /// One GVF model accepting a batch of rows.
 pub struct BatchedModel {
     session: Session,
+    /// Runs the batches instead of the session (`InferenceEngine::Native`).
+    native: Option<Mlp>,
     schema: FeatureSchema,
     card: ModelCard,
     input: Vec<f32>,
@@ -24,8 +30,15 @@ pub struct BatchedModel {
 }
 
 impl BatchedModel {
-    /// Load and verify the card at `card_path` and its ONNX file.
-    pub fn load(env: &Environment, card_path: &Path, cumulant: Cumulant) -> Result<Self> {
+    /// Load and verify the card at `card_path` and its ONNX file. With `InferenceEngine::Native`
+    /// the file's weights run in `gvf_core`'s forward pass, which must first agree with the
+    /// session on a batch of probe rows within the daemon's tolerance.
+    pub fn load(
+        env: &Environment,
+        card_path: &Path,
+        cumulant: Cumulant,
+        engine: InferenceEngine,
+    ) -> Result<Self> {
         let schema = match cumulant {
             Cumulant::Front => FRONT_SCHEMA,
             Cumulant::Rear => REAR_SCHEMA,
@@ -51,13 +64,57 @@ impl BatchedModel {
             .and_then(|b| Ok(b.with_optimization_level(GraphOptimizationLevel::Level3)?))
             .and_then(|mut b| b.commit_from_memory(&bytes))
             .map_err(|e| anyhow!("{}: {e}", onnx.display()))?;
-        Ok(Self {
+        let mut model = Self {
             session,
+            native: None,
             schema,
             card,
             input: Vec::with_capacity(32 * schema.len()),
             output: Vec::with_capacity(32 * HORIZONS),
-        })
+        };
+        if engine == InferenceEngine::Native {
+            let layers = layers_from_onnx(&bytes)
+                .with_context(|| format!("{}: native engine", onnx.display()))?;
+            let mut mlp =
+                Mlp::new(layers).with_context(|| format!("{}: native engine", onnx.display()))?;
+            model
+                .check_native(&mut mlp)
+                .map_err(|e| anyhow!("{}: native engine: {e}", onnx.display()))?;
+            model.native = Some(mlp);
+        }
+        Ok(model)
+    }
+
+    /// `mlp` against the session on [`NATIVE_PROBE_ROWS`] rows of pseudo-random features in
+    /// the clamp range, in one batch.
+    fn check_native(&mut self, mlp: &mut Mlp) -> std::result::Result<(), String> {
+        let f = self.schema.len();
+        if mlp.inputs() != f || mlp.outputs() != HORIZONS {
+            return Err(format!(
+                "network is [{}] -> [{}], the model takes [{f}] -> [{HORIZONS}]",
+                mlp.inputs(),
+                mlp.outputs()
+            ));
+        }
+        let mut state: u32 = 0x2545_f491;
+        let rows: Vec<f32> = (0..NATIVE_PROBE_ROWS * f)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                ((state >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0) * FEATURE_CLIP
+            })
+            .collect();
+        let mut want = Vec::new();
+        run_session(&mut self.session, &rows, f, NATIVE_PROBE_ROWS, &mut want)?;
+        let mut got = vec![0.0f32; want.len()];
+        mlp.forward(&rows, NATIVE_PROBE_ROWS, &mut got);
+        let diffs = || got.iter().zip(&want).map(|(a, b)| (a - b).abs());
+        if diffs().any(|d| d.is_nan() || d > NATIVE_TOLERANCE) {
+            return Err(format!(
+                "differs from ONNX Runtime by {:.2e} (> {NATIVE_TOLERANCE:.0e}) or is not finite",
+                diffs().fold(0.0f32, f32::max)
+            ));
+        }
+        Ok(())
     }
 
     /// The verified card.
@@ -75,37 +132,54 @@ impl BatchedModel {
             self.input[i] = self.schema.normalise_action(a as f32);
         }
         let n = actions.len();
-        let input =
-            TensorRef::from_array_view(([n, f], &self.input[..])).map_err(|e| e.to_string())?;
-        let outputs = self
-            .session
-            .run(ort::inputs![input])
-            .map_err(|e| e.to_string())?;
-        let (shape, data) = outputs[OUTPUT_NAME]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| e.to_string())?;
-        if data.len() != n * HORIZONS {
-            return Err(format!(
-                "output shape {shape:?}, expected [{n}, {HORIZONS}]"
-            ));
+        if let Some(mlp) = self.native.as_mut() {
+            self.output.clear();
+            self.output.resize(n * HORIZONS, 0.0);
+            mlp.forward(&self.input, n, &mut self.output);
+            return Ok(&self.output);
         }
-        self.output.clear();
-        self.output.extend_from_slice(data);
+        run_session(&mut self.session, &self.input, f, n, &mut self.output)?;
         Ok(&self.output)
     }
+}
+
+/// `n` rows of `input` (`[n, f]`) through `session`, into `output`.
+fn run_session(
+    session: &mut Session,
+    input: &[f32],
+    f: usize,
+    n: usize,
+    output: &mut Vec<f32>,
+) -> std::result::Result<(), String> {
+    let input = TensorRef::from_array_view(([n, f], input)).map_err(|e| e.to_string())?;
+    let outputs = session
+        .run(ort::inputs![input])
+        .map_err(|e| e.to_string())?;
+    let (shape, data) = outputs[OUTPUT_NAME]
+        .try_extract_tensor::<f32>()
+        .map_err(|e| e.to_string())?;
+    if data.len() != n * HORIZONS {
+        return Err(format!(
+            "output shape {shape:?}, expected [{n}, {HORIZONS}]"
+        ));
+    }
+    output.clear();
+    output.extend_from_slice(data);
+    Ok(())
 }
 
 /// The three GVFs plus the current tick's feature rows.
 ///
 /// The current tick's feature rows come from `gvf_core`'s `FeatureBuilder`; each candidate action
 /// overwrites only the schema's action column, and all candidates of one head go through one
-/// `[N, F]` inference call.
+/// `[N, F]` inference call, through each model's ONNX Runtime session or, with the native
+/// engine, `gvf_core`'s forward pass on the same file's weights (no heap allocation per call).
 ///
 /// Card checks (schema, sha256) and the ONNX Runtime library locator are the daemon's
 /// (`gvf_safetyd::model::load_card`, `sha256_hex`, `ort_lib::init_onnxruntime`); the session here
 /// is built like the daemon's (one intra-op thread) but accepts a batch, which the daemon's batch-1
 /// `GvfModel::predict` does not.
-pub struct OrtPredictor {
+pub struct GvfPredictor {
     front: BatchedModel,
     rear: BatchedModel,
     speed: BatchedModel,
@@ -114,10 +188,11 @@ pub struct OrtPredictor {
     pub calls: u64,
 }
 
-impl OrtPredictor {
-    /// Load `front_safety.card.json`, `rear_safety.card.json`, `speed.card.json` from `dir`.
-    pub fn load(env: &Environment, dir: &Path) -> Result<Self> {
-        let load = |c: Cumulant| BatchedModel::load(env, &dir.join(c.card_file_name()), c);
+impl GvfPredictor {
+    /// Load `front_safety.card.json`, `rear_safety.card.json`, `speed.card.json` from `dir`, to
+    /// run on `engine`.
+    pub fn load(env: &Environment, dir: &Path, engine: InferenceEngine) -> Result<Self> {
+        let load = |c: Cumulant| BatchedModel::load(env, &dir.join(c.card_file_name()), c, engine);
         Ok(Self {
             front: load(Cumulant::Front)?,
             rear: load(Cumulant::Rear)?,
@@ -138,7 +213,7 @@ impl OrtPredictor {
     }
 }
 
-impl Predictor for OrtPredictor {
+impl Predictor for GvfPredictor {
     fn predict(
         &mut self,
         head: Head,
