@@ -321,11 +321,8 @@ fn run_case(
     sink: &mut dyn OutputSink,
     sink_name: &str,
     ticks: u64,
-<<<<<<< HEAD
     recording: bool,
-=======
     mut sweep: Option<&mut Sweep>,
->>>>>>> batch
 ) -> Result<Case> {
     const WARM: u64 = 100;
     let mut config = common::daemon_config(models, 20.0, lidar);
@@ -362,14 +359,6 @@ fn run_case(
             tick: k as i64,
             now_us,
         };
-<<<<<<< HEAD
-        let ((), [a, f, b, ra]) = count(|| pipeline.tick(&ctx, &mut *sink, None, &mut telemetry));
-        if recording {
-            // The record's writer thread runs between ticks, as it does between the ticks of a
-            // live run; 1 ms apart is the daemon's fastest rate (1 kHz).
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-=======
         let (swept, [a, f, b, ra]) = count(|| {
             pipeline.tick(&ctx, &mut *sink, None, &mut telemetry);
             sweep
@@ -377,7 +366,11 @@ fn run_case(
                 .map_or(Ok(()), |s| s.step(&pipeline, now_us))
         });
         swept?;
->>>>>>> batch
+        if recording {
+            // The record's writer thread runs between ticks, as it does between the ticks of a
+            // live run; 1 ms apart is the daemon's fastest rate (1 kHz).
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         if k >= WARM {
             rust_total += ra;
             rust_max = rust_max.max(ra);
@@ -455,11 +448,8 @@ fn main() -> Result<()> {
         for (label, log, lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
             let case = |sink: &mut dyn OutputSink, sink_name: &str, recording: bool| {
                 run_case(
-<<<<<<< HEAD
                     &env, &models, engine, label, log, lidar, sink, sink_name, ticks, recording,
-=======
-                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks, None,
->>>>>>> batch
+                    None,
                 )
             };
             cases.push(case(&mut NullSink, "discard", false)?);
@@ -497,6 +487,7 @@ fn main() -> Result<()> {
             &mut NullSink,
             "discard",
             ticks,
+            false,
             Some(&mut sweep),
         )?);
     }
