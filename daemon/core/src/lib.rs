@@ -8,6 +8,7 @@
 //! [`perception::PerceptionPipeline`] ties these together into a
 //! [`perception::Perception`]; [`features::FeatureBuilder`] turns that into the
 //! normalised GVF inputs of the versioned [`features::FeatureSchema`]s.
+//! [`quality`] checks the predictions online against the returns that follow them.
 //! [`rss`] gives RSS distances, [`policy_params`] the target/behaviour policies'
 //! parameters, [`cumulant`] the discounts and cumulant constants, [`model_card`] the
 //! model-card types and [`mlp`] the GVF network's forward pass on its ONNX weights.
@@ -23,6 +24,7 @@ pub mod model_card;
 pub mod pass;
 pub mod perception;
 pub mod policy_params;
+pub mod quality;
 pub mod rss;
 pub mod tracker;
 pub mod zones;

@@ -1,0 +1,546 @@
+//! The online prediction-quality monitor: each GVF prediction is checked against the return the
+//! vehicle goes on to observe (an n-step return bootstrapped with the then-current prediction),
+//! over sliding windows of ticks, counting only ticks where the target policy was followed
+//! closely. Pure and preallocated: the daemon's quality stage drives it once per tick.
+//!
+//! Conventions are the trainer's (`gvf_train::returns`): the prediction `v_t` of tick `t`
+//! estimates `G_t = (1 − γ) c_{t+1} + γ G_{t+1}`, with `c_{t+1}` the cumulant observed at the
+//! next tick. Its n-step return, known at tick `t + n`, is
+//! `G_t^(n) = Σ_{k=0}^{n−1} (1 − γ) γ^k c_{t+1+k} + γ^n v_{t+n}`; it equals `G_t` in expectation
+//! for a correct `v` under the target policy, and `n` is the smallest with `γ^n < 0.01`
+//! ([`horizon_ticks`]), so the bootstrapped tail weighs less than 1 %. The TD error of tick `t`
+//! is `δ_t = (1 − γ) c_{t+1} + γ v_{t+1} − v_t`.
+
+use crate::control::ParamError;
+use crate::cumulant::NUM_HORIZONS;
+
+/// Number of model slots: front, rear, speed (the order of [`crate::Cumulant::ALL`]).
+pub const NUM_MODELS: usize = 3;
+/// Number of sliding windows: short, long.
+pub const NUM_WINDOWS: usize = 2;
+/// Largest weight the bootstrapped tail of an n-step return may have.
+pub const TAIL_WEIGHT: f64 = 0.01;
+
+/// Fixed-point scale of the windows' running sums: exact integer sums, so a window's figures
+/// never drift however long the daemon runs, and they depend only on the samples in it.
+const SCALE: f64 = (1u64 << 32) as f64;
+
+/// Ticks `n` of the n-step return for `gamma`: the smallest `n ≥ 1` with `gamma^n < 0.01`.
+pub fn horizon_ticks(gamma: f32) -> usize {
+    let g = f64::from(gamma);
+    if !(g > 0.0 && g < 1.0) {
+        return 1;
+    }
+    let mut n = (TAIL_WEIGHT.ln() / g.ln()).floor().max(1.0) as usize;
+    while g.powi(n as i32) >= TAIL_WEIGHT {
+        n += 1;
+    }
+    n
+}
+
+/// Parameters of [`QualityMonitor`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct QualityParams {
+    /// The discounts of the models' outputs, one per horizon.
+    pub gammas: [f32; NUM_HORIZONS],
+    /// Length of each sliding window in ticks (short, long); the long one is the larger.
+    pub window_ticks: [usize; NUM_WINDOWS],
+    /// Largest change of the applied target speed between two ticks that still counts as
+    /// following the target policy, m/s (its spread: a multiple of its σ).
+    pub spread_mps: f32,
+    /// The prediction counts as unreliable when a window's RMSE exceeds `factor` times the
+    /// reference RMSE.
+    pub factor: f64,
+    /// Cleared only while every window's RMSE stays below `clear_factor` times the reference
+    /// (`clear_factor ≤ factor`: the hysteresis).
+    pub clear_factor: f64,
+    /// The reference RMSE is the card's held-out RMSE, but at least this.
+    pub rmse_floor: f64,
+    /// A window takes part in the decision only with at least this many counted samples.
+    pub min_counted_ticks: usize,
+    /// Consecutive ticks the clear condition must hold before the flag clears.
+    pub clear_hold_ticks: usize,
+}
+
+impl QualityParams {
+    /// Checks the windows, the spread and the factors.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let [short, long] = self.window_ticks;
+        if short == 0 || long < short {
+            return Err(ParamError::new(
+                "short_window_s",
+                format!("windows of {short} and {long} ticks: need 1 <= short <= long"),
+            ));
+        }
+        if !(self.spread_mps.is_finite() && self.spread_mps >= 0.0) {
+            return Err(ParamError::new(
+                "spread_sigmas",
+                format!("spread {} m/s must be finite and >= 0", self.spread_mps),
+            ));
+        }
+        if !(self.factor.is_finite() && self.factor > 0.0) {
+            return Err(ParamError::new(
+                "factor",
+                format!("{} must be finite and > 0", self.factor),
+            ));
+        }
+        if !(self.clear_factor.is_finite() && self.clear_factor > 0.0)
+            || self.clear_factor > self.factor
+        {
+            return Err(ParamError::new(
+                "clear_factor",
+                format!(
+                    "{} must be finite, > 0 and <= factor = {}",
+                    self.clear_factor, self.factor
+                ),
+            ));
+        }
+        if !(self.rmse_floor.is_finite() && self.rmse_floor >= 0.0) {
+            return Err(ParamError::new(
+                "rmse_floor",
+                format!("{} must be finite and >= 0", self.rmse_floor),
+            ));
+        }
+        if self.min_counted_ticks == 0 || self.min_counted_ticks > short {
+            return Err(ParamError::new(
+                "min_counted_ticks",
+                format!(
+                    "{} must be in 1..={short} (the short window's length in ticks)",
+                    self.min_counted_ticks
+                ),
+            ));
+        }
+        if self.gammas.iter().any(|g| !(*g > 0.0 && *g < 1.0)) {
+            return Err(ParamError::new(
+                "gammas",
+                format!("{:?} must be in (0, 1)", self.gammas),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the monitor knows of one model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelSlot {
+    /// Whether the model runs (the speed model is optional).
+    pub present: bool,
+    /// The card's held-out RMSE per horizon (`NaN` when the card has none: that horizon is
+    /// published but takes no part in the decision).
+    pub card_rmse: [f64; NUM_HORIZONS],
+}
+
+impl Default for ModelSlot {
+    fn default() -> Self {
+        Self {
+            present: false,
+            card_rmse: [f64::NAN; NUM_HORIZONS],
+        }
+    }
+}
+
+/// One tick's input.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct QualityInput {
+    /// The tick's inputs are trustworthy (fresh ego state and sensors, no model fault, not
+    /// fail-safe). A tick that is not breaks every return it is part of.
+    pub valid: bool,
+    /// The applied target speed the tick's features used, m/s (`NaN` if unknown).
+    pub action_mps: f32,
+    /// This tick's predictions per model and horizon (`NaN` for an absent model).
+    pub predictions: [[f32; NUM_HORIZONS]; NUM_MODELS],
+    /// The cumulant observed at this tick per model: `c_{t}`, the `c_{t+1}` of the previous
+    /// tick's prediction.
+    pub cumulants: [f32; NUM_MODELS],
+}
+
+/// Figures of one model, horizon and window.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WindowFigures {
+    /// Predictions whose n-step return became known in the window.
+    pub matured: u32,
+    /// Of those, the ones that count (target policy followed, valid inputs throughout).
+    pub counted: u32,
+    /// RMSE of the counted predictions against their returns (`NaN` if none).
+    pub rmse: f32,
+    /// Mean of prediction minus return over the counted ones (`NaN` if none).
+    pub bias: f32,
+    /// Mean absolute TD error over the counted TD samples (`NaN` if none).
+    pub mean_abs_td_error: f32,
+    /// Counted TD samples.
+    pub td_counted: u32,
+}
+
+impl WindowFigures {
+    /// `counted / matured` (`NaN` when nothing matured).
+    pub fn counted_fraction(&self) -> f32 {
+        if self.matured == 0 {
+            f32::NAN
+        } else {
+            self.counted as f32 / self.matured as f32
+        }
+    }
+}
+
+/// The monitor's output after a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QualityOutput {
+    /// `[model][horizon][window]`; all zero / `NaN` for an absent model.
+    pub figures: [[[WindowFigures; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
+    /// Per model and horizon: the RMSE above which a window sets the flag (`NaN` when the
+    /// horizon takes no part).
+    pub threshold_rmse: [[f32; NUM_HORIZONS]; NUM_MODELS],
+    /// Per model, horizon and window: above the threshold with enough counted samples.
+    pub over: [[[bool; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
+    /// The predictions are unreliable (set, with hysteresis).
+    pub unreliable: bool,
+}
+
+impl Default for QualityOutput {
+    fn default() -> Self {
+        Self {
+            figures: [[[WindowFigures::default(); NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
+            threshold_rmse: [[f32::NAN; NUM_HORIZONS]; NUM_MODELS],
+            over: [[[false; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
+            unreliable: false,
+        }
+    }
+}
+
+/// One matured tick of a model and horizon, in fixed point.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sample {
+    err_q: i64,
+    sq_q: i64,
+    td_q: i64,
+    matured: bool,
+    counted: bool,
+    td_counted: bool,
+}
+
+/// Running sums of a window.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    err_q: i64,
+    sq_q: i64,
+    td_q: i64,
+    matured: u32,
+    counted: u32,
+    td_counted: u32,
+}
+
+impl Sums {
+    fn add(&mut self, s: &Sample, sign: i64) {
+        let d = sign as i32;
+        if s.matured {
+            self.matured = self.matured.wrapping_add_signed(d);
+        }
+        if s.counted {
+            self.err_q += sign * s.err_q;
+            self.sq_q += sign * s.sq_q;
+            self.counted = self.counted.wrapping_add_signed(d);
+        }
+        if s.td_counted {
+            self.td_q += sign * s.td_q;
+            self.td_counted = self.td_counted.wrapping_add_signed(d);
+        }
+    }
+
+    fn figures(&self) -> WindowFigures {
+        let mean = |sum: i64, n: u32| {
+            if n == 0 {
+                f32::NAN
+            } else {
+                (sum as f64 / SCALE / f64::from(n)) as f32
+            }
+        };
+        WindowFigures {
+            matured: self.matured,
+            counted: self.counted,
+            rmse: mean(self.sq_q, self.counted).sqrt(),
+            bias: mean(self.err_q, self.counted),
+            mean_abs_td_error: mean(self.td_q, self.td_counted),
+            td_counted: self.td_counted,
+        }
+    }
+}
+
+/// State of one model and horizon.
+#[derive(Debug, Clone)]
+struct Horizon {
+    gamma: f64,
+    n: usize,
+    /// `(1 − γ) γ^k`, k = 0..n.
+    weights: Vec<f64>,
+    /// `γ^n`.
+    gamma_n: f64,
+    /// Predictions of the last `n + 1` ticks, by tick modulo `n + 1`.
+    predictions: Vec<f64>,
+    /// Samples of the last long-window ticks, by tick modulo its length.
+    samples: Vec<Sample>,
+    sums: [Sums; NUM_WINDOWS],
+}
+
+/// State of one model.
+#[derive(Debug, Clone)]
+struct Model {
+    slot: ModelSlot,
+    /// Cumulants of the last `n_max` ticks, by tick modulo `n_max`.
+    cumulants: Vec<f64>,
+    horizons: Vec<Horizon>,
+    /// Last tick whose inputs or prediction were not valid for this model.
+    last_invalid: Option<u64>,
+}
+
+/// The online prediction-quality monitor (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct QualityMonitor {
+    params: QualityParams,
+    models: Vec<Model>,
+    /// Ticks processed (the next tick's index).
+    tick: u64,
+    prev_action_mps: Option<f32>,
+    /// Last tick whose action left the target policy's spread.
+    last_off_policy: Option<u64>,
+    unreliable: bool,
+    clear_run: usize,
+}
+
+/// `Σ a[i] w[i]` with four accumulators in a fixed order (deterministic, and not a chain of
+/// dependent additions).
+fn dot(a: &[f64], w: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ac, ar) = a.split_at(a.len() - a.len() % 4);
+    let (wc, wr) = w.split_at(ac.len());
+    for (x, y) in ac.chunks_exact(4).zip(wc.chunks_exact(4)) {
+        for j in 0..4 {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ar.iter().zip(wr) {
+        tail += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+fn quantise(v: f64) -> i64 {
+    (v * SCALE).round() as i64
+}
+
+impl QualityMonitor {
+    /// A monitor for validated `params` and the three model slots (front, rear, speed).
+    pub fn new(params: QualityParams, slots: [ModelSlot; NUM_MODELS]) -> Result<Self, ParamError> {
+        params.validate()?;
+        let n_max = params
+            .gammas
+            .iter()
+            .map(|&g| horizon_ticks(g))
+            .max()
+            .unwrap_or(1);
+        let long = params.window_ticks[NUM_WINDOWS - 1];
+        let models = slots
+            .iter()
+            .map(|&slot| {
+                let size = |len: usize| if slot.present { len } else { 0 };
+                Model {
+                    slot,
+                    cumulants: vec![0.0; size(n_max)],
+                    horizons: params
+                        .gammas
+                        .iter()
+                        .map(|&g| {
+                            let gamma = f64::from(g);
+                            let n = horizon_ticks(g);
+                            Horizon {
+                                gamma,
+                                n,
+                                weights: (0..size(n))
+                                    .map(|k| (1.0 - gamma) * gamma.powi(k as i32))
+                                    .collect(),
+                                gamma_n: gamma.powi(n as i32),
+                                predictions: vec![0.0; size(n + 1)],
+                                samples: vec![Sample::default(); size(long)],
+                                sums: [Sums::default(); NUM_WINDOWS],
+                            }
+                        })
+                        .collect(),
+                    last_invalid: None,
+                }
+            })
+            .collect();
+        Ok(Self {
+            params,
+            models,
+            tick: 0,
+            prev_action_mps: None,
+            last_off_policy: None,
+            unreliable: false,
+            clear_run: 0,
+        })
+    }
+
+    /// The parameters in use.
+    pub fn params(&self) -> &QualityParams {
+        &self.params
+    }
+
+    /// The reference RMSE of a model's horizon: the card's, at least the floor; `None` when
+    /// the card has none.
+    fn reference_rmse(&self, m: usize, h: usize) -> Option<f64> {
+        let card = self.models[m].slot.card_rmse[h];
+        card.is_finite().then(|| card.max(self.params.rmse_floor))
+    }
+
+    /// One tick: take its predictions and cumulants, mature the returns that are now known,
+    /// update the windows and the flag, and fill `out`.
+    pub fn process(&mut self, input: &QualityInput, out: &mut QualityOutput) {
+        let k = self.tick;
+        let action = input.action_mps;
+        let on_policy = match self.prev_action_mps {
+            Some(prev) if input.valid && action.is_finite() => {
+                (action - prev).abs() <= self.params.spread_mps
+            }
+            _ => false,
+        };
+        if !on_policy {
+            self.last_off_policy = Some(k);
+        }
+        self.prev_action_mps = (input.valid && action.is_finite()).then_some(action);
+        let long = self.params.window_ticks[NUM_WINDOWS - 1];
+        let windows = self.params.window_ticks;
+        let last_off = self.last_off_policy;
+        for (m, model) in self.models.iter_mut().enumerate() {
+            if !model.slot.present {
+                continue;
+            }
+            let pred = &input.predictions[m];
+            let c = input.cumulants[m];
+            let valid = input.valid && c.is_finite() && pred.iter().all(|p| p.is_finite());
+            if !valid {
+                model.last_invalid = Some(k);
+            }
+            let n_max = model.cumulants.len();
+            model.cumulants[(k % n_max as u64) as usize] =
+                if c.is_finite() { c.into() } else { 0.0 };
+            // Counted when no tick in [t, k] was invalid and no action in (t, k] left π.
+            let counts_from = |t: u64| {
+                model.last_invalid.is_none_or(|i| i < t) && last_off.is_none_or(|o| o <= t)
+            };
+            for (h, hz) in model.horizons.iter_mut().enumerate() {
+                let np1 = hz.predictions.len() as u64;
+                let v = if pred[h].is_finite() {
+                    f64::from(pred[h])
+                } else {
+                    0.0
+                };
+                hz.predictions[(k % np1) as usize] = v;
+                let mut s = Sample::default();
+                if k >= 1 {
+                    let v_prev = hz.predictions[((k - 1) % np1) as usize];
+                    let td = (1.0 - hz.gamma) * model.cumulants[(k % n_max as u64) as usize]
+                        + hz.gamma * v
+                        - v_prev;
+                    s.td_counted = counts_from(k - 1);
+                    s.td_q = quantise(td.abs());
+                }
+                let n = hz.n as u64;
+                if k >= n {
+                    let t = k - n;
+                    // c_{t+1} .. c_{t+n} = c_{k-n+1} .. c_k: contiguous modulo n_max.
+                    let start = ((t + 1) % n_max as u64) as usize;
+                    let first = (n_max - start).min(hz.n);
+                    let cs = &model.cumulants;
+                    let sum = dot(&cs[start..start + first], &hz.weights[..first])
+                        + dot(&cs[..hz.n - first], &hz.weights[first..]);
+                    let ret = sum + hz.gamma_n * v;
+                    let err = hz.predictions[(t % np1) as usize] - ret;
+                    s.matured = true;
+                    s.counted = counts_from(t);
+                    s.err_q = quantise(err);
+                    s.sq_q = quantise(err * err);
+                }
+                let slot = (k % long as u64) as usize;
+                for (w, &len) in windows.iter().enumerate() {
+                    if k >= len as u64 {
+                        let old = hz.samples[((k - len as u64) % long as u64) as usize];
+                        hz.sums[w].add(&old, -1);
+                    }
+                    hz.sums[w].add(&s, 1);
+                }
+                hz.samples[slot] = s;
+            }
+        }
+        self.tick += 1;
+        self.decide(out);
+    }
+
+    fn decide(&mut self, out: &mut QualityOutput) {
+        let mut any_over = false;
+        let mut all_clear = true;
+        for m in 0..NUM_MODELS {
+            for h in 0..NUM_HORIZONS {
+                let reference = if self.models[m].slot.present {
+                    self.reference_rmse(m, h)
+                } else {
+                    None
+                };
+                out.threshold_rmse[m][h] =
+                    reference.map_or(f32::NAN, |r| (r * self.params.factor) as f32);
+                for w in 0..NUM_WINDOWS {
+                    let f = if self.models[m].slot.present {
+                        self.models[m].horizons[h].sums[w].figures()
+                    } else {
+                        WindowFigures {
+                            rmse: f32::NAN,
+                            bias: f32::NAN,
+                            mean_abs_td_error: f32::NAN,
+                            ..Default::default()
+                        }
+                    };
+                    out.figures[m][h][w] = f;
+                    let enough = f.counted as usize >= self.params.min_counted_ticks;
+                    let rmse = f64::from(f.rmse);
+                    let over = match reference {
+                        Some(r) if enough => rmse > r * self.params.factor,
+                        _ => false,
+                    };
+                    if let Some(r) = reference {
+                        if enough && rmse >= r * self.params.clear_factor {
+                            all_clear = false;
+                        }
+                    }
+                    out.over[m][h][w] = over;
+                    any_over |= over;
+                }
+            }
+        }
+        if any_over {
+            self.unreliable = true;
+            self.clear_run = 0;
+        } else if self.unreliable {
+            // Clearing needs evidence: the long windows must have enough counted samples.
+            let evidence = (0..NUM_MODELS).any(|m| {
+                self.models[m].slot.present
+                    && (0..NUM_HORIZONS).any(|h| {
+                        self.reference_rmse(m, h).is_some()
+                            && self.models[m].horizons[h].sums[NUM_WINDOWS - 1].counted as usize
+                                >= self.params.min_counted_ticks
+                    })
+            });
+            if all_clear && evidence {
+                self.clear_run += 1;
+                if self.clear_run >= self.params.clear_hold_ticks {
+                    self.unreliable = false;
+                    self.clear_run = 0;
+                }
+            } else {
+                self.clear_run = 0;
+            }
+        }
+        out.unreliable = self.unreliable;
+    }
+}
+
+#[cfg(test)]
+mod tests;
