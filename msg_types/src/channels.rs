@@ -13,6 +13,8 @@ pub const SAFETY_STATE: &str = "SAFETY_STATE";
 pub const REAR_ALERT: &str = "REAR_ALERT";
 /// `monitor_stats_t`, daemon health once a second (output).
 pub const SAFETY_MONITOR_STATS: &str = "SAFETY_MONITOR_STATS";
+/// `gvf_quality_t`, the daemon's check of its own predictions once a second (output).
+pub const GVF_QUALITY: &str = "GVF_QUALITY";
 /// `sim_truth_t`, simulator ground truth (simulator output).
 pub const SIM_TRUTH: &str = "SIM_TRUTH";
 
@@ -24,5 +26,6 @@ pub const ALL: &[(&str, &str)] = &[
     (SAFETY_STATE, "gvfsafety.safety_state_t"),
     (REAR_ALERT, "gvfsafety.rear_alert_t"),
     (SAFETY_MONITOR_STATS, "gvfsafety.monitor_stats_t"),
+    (GVF_QUALITY, "gvfsafety.gvf_quality_t"),
     (SIM_TRUTH, "gvfsafety.sim_truth_t"),
 ];

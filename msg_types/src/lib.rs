@@ -7,7 +7,8 @@
 //! than the input could hold, so the daemon can feed it whatever arrives on the bus.
 //!
 //! - Types: [`PointCloud`], [`EgoState`] (inputs), [`AccCommand`], [`SafetyState`],
-//!   [`RearAlert`], [`MonitorStats`] (daemon outputs), [`SimTruth`] (simulator). Fields as
+//!   [`RearAlert`], [`MonitorStats`], [`GvfQuality`] (daemon outputs), [`SimTruth`]
+//!   (simulator). Fields as
 //!   in the `.lcm` files; variable arrays are `Vec`s whose length member (e.g.
 //!   `num_points`) is a separate field that goes on the wire as given. LCM consts are
 //!   associated consts (`PointCloud::KIND_RADAR`, `SafetyState::STATUS_FAIL_SAFE`).

@@ -17,6 +17,7 @@ macro_rules! for_all_types {
         $mac!(RearAlert, rear_alert);
         $mac!(MonitorStats, monitor_stats);
         $mac!(SimTruth, sim_truth);
+        $mac!(GvfQuality, gvf_quality);
         $mac!(KitchenSink, kitchen_sink);
     };
 }
@@ -136,7 +137,7 @@ fn fingerprints_are_lcm_gen_values() {
     assert_eq!(EgoState::FINGERPRINT, 0xe491fd166bee3d5e);
     assert_eq!(PointCloud::FINGERPRINT, 0xd20182398e514542);
     assert_eq!(SafetyState::FINGERPRINT, 0x9e3a118fe95a0383);
-    assert_eq!(ALL_TYPES.len(), 7);
+    assert_eq!(ALL_TYPES.len(), 8);
     for (name, fp) in ALL_TYPES {
         assert!(name.starts_with("gvfsafety."));
         assert_eq!(ALL_TYPES.iter().filter(|(_, f)| f == fp).count(), 1);
@@ -150,6 +151,9 @@ fn consts_are_generated() {
     assert_eq!(AccCommand::MODE_FAIL_SAFE, 3);
     assert_eq!(SafetyState::STATUS_STALE_SENSOR, 1);
     assert_eq!(SafetyState::STATUS_RECOVERING, 64);
+    assert_eq!(SafetyState::STATUS_PREDICTIONS_UNRELIABLE, 128);
+    assert_eq!(AccCommand::MODE_FALLBACK, 4);
+    assert_eq!(GvfQuality::CUMULANT_SPEED, 2);
     assert_eq!(RearAlert::LEVEL_DANGER, 2);
 }
 

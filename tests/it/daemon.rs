@@ -116,7 +116,8 @@ fn read_log(path: &Path) -> Vec<LogEvent> {
         .collect()
 }
 
-/// (tick, channel) → data of the daemon's three per-tick outputs in a log.
+/// (tick, channel) → data of the daemon's three per-tick outputs and its once-a-second
+/// `gvf_quality_t` in a log.
 fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
     let mut m = BTreeMap::new();
     for e in events {
@@ -124,6 +125,7 @@ fn outputs_by_tick(events: &[LogEvent]) -> BTreeMap<(i64, String), Vec<u8>> {
             "ACC_COMMAND" => AccCommand::decode(&e.data).map(|a| a.tick),
             "SAFETY_STATE" => msg_types::SafetyState::decode(&e.data).map(|s| s.tick),
             "REAR_ALERT" => msg_types::RearAlert::decode(&e.data).map(|r| r.tick),
+            "GVF_QUALITY" => msg_types::GvfQuality::decode(&e.data).map(|q| q.tick),
             _ => continue,
         }
         .expect("daemon outputs decode");
@@ -179,6 +181,7 @@ fn print_config_prints_the_full_default_config() {
         "[controller]",
         "[rear_alert]",
         "[fail_safe]",
+        "[quality]",
         "[models]",
     ] {
         assert!(text.contains(section), "missing {section}");
@@ -604,9 +607,23 @@ fn replay_of_the_same_log_is_byte_identical() {
     let events = read_log(&a);
     let by_tick = outputs_by_tick(&events);
     let ticks: std::collections::BTreeSet<i64> = by_tick.keys().map(|k| k.0).collect();
-    // 12 s at 20 Hz: ~240 ticks, each with the three outputs, stamped with the tick time.
+    // 12 s at 20 Hz: ~240 ticks, each with the three outputs, stamped with the tick time, and
+    // gvf_quality_t once a second (the first tick, then every 20th).
     assert!(ticks.len() >= 230, "{} ticks", ticks.len());
-    assert_eq!(by_tick.len(), ticks.len() * 3);
+    let quality: Vec<i64> = by_tick
+        .keys()
+        .filter(|k| k.1 == "GVF_QUALITY")
+        .map(|k| k.0)
+        .collect();
+    assert_eq!(by_tick.len(), ticks.len() * 3 + quality.len());
+    assert!(quality.len() >= 11, "{quality:?}");
+    assert!(quality.windows(2).all(|w| w[1] - w[0] == 20), "{quality:?}");
+    let last = msg_types::GvfQuality::decode(
+        &by_tick[&(quality[quality.len() - 1], "GVF_QUALITY".into())],
+    )
+    .unwrap();
+    assert_eq!(last.num_rows, 18);
+    assert!(last.matured_ticks[0] > 0, "{last:?}");
     assert!(events.iter().all(|e| e.channel != "SAFETY_MONITOR_STATS"));
     for e in events.iter().filter(|e| e.channel == "ACC_COMMAND") {
         assert_eq!(AccCommand::decode(&e.data).unwrap().utime, e.utime);
@@ -691,6 +708,21 @@ fn replay_of_the_same_log_is_byte_identical() {
                     msg_types::SafetyState::decode(nat).unwrap(),
                 );
                 assert_eq!(o.status_flags, n.status_flags, "tick {}: status", k.0);
+            }
+            "GVF_QUALITY" => {
+                let (o, n) = (
+                    msg_types::GvfQuality::decode(ort).unwrap(),
+                    msg_types::GvfQuality::decode(nat).unwrap(),
+                );
+                assert_eq!(o.unreliable, n.unreliable, "tick {}: unreliable", k.0);
+                assert_eq!(o.counted_ticks, n.counted_ticks, "tick {}: counted", k.0);
+                for (a, b) in o.rmse.iter().zip(&n.rmse) {
+                    assert!(
+                        (a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-3,
+                        "tick {}: RMSE {a} vs {b}",
+                        k.0
+                    );
+                }
             }
             other => panic!("unexpected output channel {other}"),
         }
@@ -846,6 +878,8 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
             assert!(status.success(), "python peer checks failed: {summary}");
             let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
             assert!(v["common_ticks"].as_u64().unwrap() >= 200, "{summary}");
+            // gvf_quality_t once a second over those >= 10 s.
+            assert!(v["quality"].as_u64().unwrap() >= 10, "{summary}");
 
             // SIGTERM: the daemon stops within 200 ms and prints its table.
             std::thread::sleep(Duration::from_millis(300));

@@ -101,6 +101,11 @@ fn all_types_described(seed: u64, per_type: usize, max_len: usize) -> Vec<Descri
             .iter()
             .map(|m| describe(channels::SIM_TRUTH, m)),
     );
+    v.extend(
+        random_messages::<GvfQuality>(seed + 7, per_type, max_len)
+            .iter()
+            .map(|m| describe(channels::GVF_QUALITY, m)),
+    );
     v
 }
 
@@ -334,6 +339,11 @@ fn output_messages() -> Vec<Described> {
             .iter()
             .map(|m| describe(channels::SIM_TRUTH, m)),
     );
+    v.extend(
+        random_messages::<GvfQuality>(705, 8, 40)
+            .iter()
+            .map(|m| describe(channels::GVF_QUALITY, m)),
+    );
     v
 }
 
@@ -434,6 +444,7 @@ fn rust_publishes_outputs_python_decodes() {
                 channels::REAR_ALERT,
                 channels::SAFETY_MONITOR_STATS,
                 channels::SIM_TRUTH,
+                channels::GVF_QUALITY,
             ];
             args.extend(chans);
             let mut cmd = py.command(&args);
@@ -555,7 +566,7 @@ fn logger_records(bus: &mut Bus, tool: &Path, seed: u64) {
     );
     let got: Vec<(String, Vec<u8>)> = evs
         .into_iter()
-        .filter(|e| !e.channel.starts_with("GVF_"))
+        .filter(|e| e.channel != "GVF_PROBE" && e.channel != "GVF_END")
         .map(|e| (e.channel, e.data))
         .collect();
     let want: Vec<(String, Vec<u8>)> = msgs

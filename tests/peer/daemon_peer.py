@@ -5,12 +5,13 @@ Uses only the pip `lcm` package and the classes stock lcm-gen (`lcm-gen -p`) gen
 msg_types/lcm/*.lcm (their directory on PYTHONPATH). Used by tests/it/daemon.rs.
 
 Usage: daemon_peer.py SECONDS MIN_TICKS
-  Subscribes to ACC_COMMAND, SAFETY_STATE and REAR_ALERT, prints READY, and receives for up to
-  SECONDS (or until each channel has MIN_TICKS messages and the daemon has stopped the ego).
-  Checks every message (valid enums, finite values in range, known status bits, three horizons
-  with the model gammas) and that the three channels carry the same tick numbers with tick times
-  one period apart. Prints one JSON summary line; exit status 0 if every check passed, 1 if not,
-  3 if too few messages arrived.
+  Subscribes to ACC_COMMAND, SAFETY_STATE, REAR_ALERT and GVF_QUALITY, prints READY, and
+  receives for up to SECONDS (or until each per-tick channel has MIN_TICKS messages and the
+  daemon has stopped the ego). Checks every message (valid enums, finite values in range, known
+  status bits, three horizons with the model gammas; gvf_quality_t rows consistent, on ticks a
+  second apart, its flag agreeing with SAFETY_STATE's bit) and that the three per-tick channels
+  carry the same tick numbers with tick times one period apart. Prints one JSON summary line;
+  exit status 0 if every check passed, 1 if not, 3 if too few messages arrived.
 """
 
 import json
@@ -20,10 +21,13 @@ import sys
 import time
 
 import lcm
-from gvfsafety import acc_command_t, rear_alert_t, safety_state_t
+from gvfsafety import acc_command_t, gvf_quality_t, rear_alert_t, safety_state_t
 
 GAMMAS = (0.95, 0.975, 0.983)
-KNOWN_STATUS_BITS = 1 | 2 | 4 | 8 | 16 | 32 | 64
+KNOWN_STATUS_BITS = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128
+PREDICTIONS_UNRELIABLE = 128
+KNOWN_MODES = (0, 1, 2, 3, 4)
+TICKS_PER_SECOND = 20
 PERIOD_US = 50_000
 
 
@@ -31,6 +35,7 @@ def main():
     seconds = float(sys.argv[1])
     min_ticks = int(sys.argv[2])
     got = {"ACC_COMMAND": {}, "SAFETY_STATE": {}, "REAR_ALERT": {}}
+    quality = {}
     errors = []
 
     def err(msg):
@@ -43,7 +48,7 @@ def main():
     def on_acc(channel, data):
         m = acc_command_t.decode(data)
         got[channel][m.tick] = m
-        if m.mode not in (0, 1, 2, 3):
+        if m.mode not in KNOWN_MODES:
             err(f"ACC_COMMAND tick {m.tick}: mode {m.mode}")
         if not (math.isfinite(m.target_speed_mps) and m.target_speed_mps >= 0.0):
             err(f"ACC_COMMAND tick {m.tick}: target {m.target_speed_mps}")
@@ -75,10 +80,34 @@ def main():
         if not (math.isfinite(m.rear_range_m) and math.isfinite(m.closing_speed_mps)):
             err(f"REAR_ALERT tick {m.tick}: range {m.rear_range_m} closing {m.closing_speed_mps}")
 
+    def on_quality(channel, data):
+        m = gvf_quality_t.decode(data)
+        quality[m.tick] = m
+        n = m.num_rows
+        if n not in (12, 18):
+            err(f"GVF_QUALITY tick {m.tick}: {n} rows")
+        for name in ("cumulant", "gamma", "return_ticks", "window_s", "matured_ticks",
+                     "counted_ticks", "counted_fraction", "rmse", "bias", "mean_abs_td_error",
+                     "card_rmse", "threshold_rmse", "over_threshold"):
+            if len(getattr(m, name)) != n:
+                err(f"GVF_QUALITY tick {m.tick}: {name} has {len(getattr(m, name))} != {n}")
+        for r in range(min(n, len(m.counted_ticks), len(m.rmse))):
+            if m.cumulant[r] not in (0, 1, 2) or not any(abs(m.gamma[r] - g) < 1e-6 for g in GAMMAS):
+                err(f"GVF_QUALITY tick {m.tick} row {r}: cumulant {m.cumulant[r]} gamma {m.gamma[r]}")
+            if not 0 <= m.counted_ticks[r] <= m.matured_ticks[r]:
+                err(f"GVF_QUALITY tick {m.tick} row {r}: counted {m.counted_ticks[r]} of {m.matured_ticks[r]}")
+            if m.counted_ticks[r] > 0 and not (math.isfinite(m.rmse[r]) and m.rmse[r] >= 0.0):
+                err(f"GVF_QUALITY tick {m.tick} row {r}: rmse {m.rmse[r]}")
+            if m.over_threshold[r] not in (0, 1):
+                err(f"GVF_QUALITY tick {m.tick} row {r}: over_threshold {m.over_threshold[r]}")
+        if m.unreliable not in (0, 1) or m.fallback_enabled not in (0, 1):
+            err(f"GVF_QUALITY tick {m.tick}: flags {m.unreliable} {m.fallback_enabled}")
+
     lc = lcm.LCM()
     lc.subscribe("ACC_COMMAND", on_acc)
     lc.subscribe("SAFETY_STATE", on_state)
     lc.subscribe("REAR_ALERT", on_alert)
+    lc.subscribe("GVF_QUALITY", on_quality)
     print("READY", flush=True)
     deadline = time.monotonic() + seconds
     fd = lc.fileno()
@@ -101,6 +130,14 @@ def main():
         ua, ub = got["ACC_COMMAND"][a].utime, got["ACC_COMMAND"][b].utime
         if ub - ua != (b - a) * PERIOD_US:
             err(f"ticks {a}->{b}: tick times {ua}->{ub} are not on the {PERIOD_US} us grid")
+    qticks = sorted(quality)
+    for a, b in zip(qticks, qticks[1:]):
+        if b - a != TICKS_PER_SECOND:
+            err(f"GVF_QUALITY ticks {a}->{b}: not one second apart")
+    for t in qticks:
+        s = got["SAFETY_STATE"].get(t)
+        if s is not None and bool(s.status_flags & PREDICTIONS_UNRELIABLE) != bool(quality[t].unreliable):
+            err(f"tick {t}: GVF_QUALITY unreliable {quality[t].unreliable} vs SAFETY_STATE {s.status_flags:#x}")
     accs = got["ACC_COMMAND"]
     modes = {}
     for m in accs.values():
@@ -113,6 +150,7 @@ def main():
         "safety": len(got["SAFETY_STATE"]),
         "alert": len(got["REAR_ALERT"]),
         "common_ticks": len(common),
+        "quality": len(quality),
         "modes": modes,
         "alert_levels": levels,
         "min_target_mps": min((m.target_speed_mps for m in accs.values()), default=None),

@@ -23,12 +23,12 @@ use msg_types::log::{LogEvent, LogLimits, LogReader, LogWriter, HEADER_LEN};
 use msg_types::sample::{ByteSampler, FloatMode, Sample};
 use msg_types::test_types::KitchenSink;
 use msg_types::{
-    AccCommand, DecodeErrorKind, EgoState, LcmMessage, MonitorStats, PointCloud, RearAlert,
-    SafetyState, SimTruth,
+    AccCommand, DecodeErrorKind, EgoState, GvfQuality, LcmMessage, MonitorStats, PointCloud,
+    RearAlert, SafetyState, SimTruth,
 };
 
 /// Number of message types the selector byte chooses from.
-pub const TYPE_COUNT: u8 = 8;
+pub const TYPE_COUNT: u8 = 9;
 
 /// LCM type names in selector order (`selector % TYPE_COUNT`).
 pub const TYPE_NAMES: [&str; TYPE_COUNT as usize] = [
@@ -40,6 +40,7 @@ pub const TYPE_NAMES: [&str; TYPE_COUNT as usize] = [
     MonitorStats::TYPE_NAME,
     SimTruth::TYPE_NAME,
     KitchenSink::TYPE_NAME,
+    GvfQuality::TYPE_NAME,
 ];
 
 /// Runs `$body` with the type alias `$T` bound to the message type chosen by `$sel`.
@@ -75,8 +76,12 @@ macro_rules! with_type {
                 type $T = msg_types::SimTruth;
                 $body
             }
-            _ => {
+            7 => {
                 type $T = msg_types::test_types::KitchenSink;
+                $body
+            }
+            _ => {
+                type $T = msg_types::GvfQuality;
                 $body
             }
         }

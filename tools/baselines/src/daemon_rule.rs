@@ -73,6 +73,7 @@ impl Controller for DaemonRule {
             ControlMode::SafetyDecelerate => "decelerate",
             ControlMode::Hold => "hold",
             ControlMode::FailSafe => "fail-safe",
+            ControlMode::Fallback => "fallback",
         };
         Ok(())
     }

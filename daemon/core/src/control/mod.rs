@@ -5,13 +5,19 @@
 //! - [`rule_controller`]: the paper's rule-based target-speed controller (Graves et al. 2019, Alg. 3).
 //! - [`rear_alert`]: caution / danger rear-collision alert with hysteresis and a minimum hold time.
 //! - [`supervisor`]: the fail-safe supervisor (stale sensors, missing ego state, model faults).
+//! - [`fallback`]: the conservative controller (RSS distance to the tracked lead, no learned
+//!   prediction) used while the predictions are flagged unreliable.
 //! - [`status`]: the `status_flags` bits shared with `safety_state_t`.
 
+pub mod fallback;
 pub mod rear_alert;
 pub mod rule_controller;
 pub mod status;
 pub mod supervisor;
 
+pub use fallback::{
+    rss_allowed_speed_mps, FallbackController, FallbackInput, FallbackOutput, FallbackParams,
+};
 pub use rear_alert::{AlertLevel, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams};
 pub use rule_controller::{
     ControlMode, ControllerInput, ControllerOutput, RuleController, RuleControllerParams,

@@ -80,6 +80,9 @@ pub enum ControlMode {
     Hold,
     /// The supervisor overrode the controller.
     FailSafe,
+    /// The predictions were flagged unreliable: the fallback controller (RSS distance to the
+    /// tracked lead) commanded.
+    Fallback,
 }
 
 /// One tick's input.

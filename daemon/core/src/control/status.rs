@@ -15,3 +15,6 @@ pub const BAD_POINTS: i32 = 16;
 pub const NO_REAR_TRACK: i32 = 32;
 /// Inputs are back; waiting out the recovery hysteresis.
 pub const RECOVERING: i32 = 64;
+/// The online quality monitor finds the predictions worse than their model cards say; the
+/// controller uses its fallback rule (if enabled).
+pub const PREDICTIONS_UNRELIABLE: i32 = 128;

@@ -30,6 +30,8 @@ pub struct BusConfig {
     pub rear_alert_channel: String,
     /// Output: `monitor_stats_t`.
     pub monitor_stats_channel: String,
+    /// Output: `gvf_quality_t`.
+    pub gvf_quality_channel: String,
 }
 
 impl Default for BusConfig {
@@ -44,6 +46,7 @@ impl Default for BusConfig {
             safety_state_channel: msg_types::channels::SAFETY_STATE.into(),
             rear_alert_channel: msg_types::channels::REAR_ALERT.into(),
             monitor_stats_channel: msg_types::channels::SAFETY_MONITOR_STATS.into(),
+            gvf_quality_channel: msg_types::channels::GVF_QUALITY.into(),
         }
     }
 }
@@ -61,6 +64,7 @@ impl BusConfig {
             ("bus.safety_state_channel", &self.safety_state_channel),
             ("bus.rear_alert_channel", &self.rear_alert_channel),
             ("bus.monitor_stats_channel", &self.monitor_stats_channel),
+            ("bus.gvf_quality_channel", &self.gvf_quality_channel),
         ];
         for (i, (field, ch)) in channels.iter().enumerate() {
             if ch.is_empty() || ch.len() > 63 || !ch.bytes().all(channel_name_byte) {

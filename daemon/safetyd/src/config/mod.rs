@@ -9,6 +9,7 @@ mod data_dir;
 mod error;
 mod load;
 mod models;
+mod quality;
 mod sensors;
 mod telemetry;
 mod tick;
@@ -26,6 +27,7 @@ pub use data_dir::{data_dir, project_root, DataDir, DataDirSource, DATA_DIR_ENV}
 pub use error::ConfigError;
 pub use load::{load, print_config, resolved_defaults};
 pub use models::ModelsConfig;
+pub use quality::QualityConfig;
 pub use sensors::{default_sensors, SensorConfig, MAX_SENSOR_ID_BYTES};
 pub use telemetry::TelemetryConfig;
 pub use tick::TickConfig;
@@ -53,6 +55,8 @@ pub struct Config {
     pub rear_alert: RearAlertConfig,
     /// Fail-safe supervisor.
     pub fail_safe: FailSafeConfig,
+    /// The online prediction-quality monitor and its fallback controller.
+    pub quality: QualityConfig,
     /// Histograms and `monitor_stats_t`.
     pub telemetry: TelemetryConfig,
 }
@@ -69,6 +73,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             rear_alert: RearAlertConfig::default(),
             fail_safe: FailSafeConfig::default(),
+            quality: QualityConfig::default(),
             telemetry: TelemetryConfig::default(),
         }
     }
@@ -172,6 +177,8 @@ impl Config {
         self.controller.validate(self.period_s())?;
         self.rear_alert.validate()?;
         self.fail_safe.validate()?;
+        self.quality
+            .validate(self.period_s(), self.rss, self.controller.v_target_mps)?;
         self.telemetry.validate()
     }
 }

@@ -211,7 +211,7 @@ pub enum ChannelClass {
 pub struct InputDecoder {
     sensor_points: String,
     ego_state: String,
-    outputs: [String; 4],
+    outputs: [String; 5],
     sensors: Vec<(String, i8)>,
     max_points: usize,
     counters: Arc<InputCounters>,
@@ -239,6 +239,7 @@ impl InputDecoder {
                 b.safety_state_channel.clone(),
                 b.rear_alert_channel.clone(),
                 b.monitor_stats_channel.clone(),
+                b.gvf_quality_channel.clone(),
             ],
             sensors: config
                 .sensors
@@ -267,7 +268,7 @@ impl InputDecoder {
     }
 
     /// The daemon's own output channels.
-    pub fn output_channels(&self) -> &[String; 4] {
+    pub fn output_channels(&self) -> &[String; 5] {
         &self.outputs
     }
 

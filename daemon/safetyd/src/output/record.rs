@@ -81,6 +81,7 @@ impl<S: OutputSink> RecordingSink<S> {
             &b.safety_state_channel,
             &b.rear_alert_channel,
             &b.monitor_stats_channel,
+            &b.gvf_quality_channel,
         ]
         .into_iter()
         .cloned()

@@ -13,11 +13,12 @@ use crate::error::DaemonError;
 const MAX_US: u64 = 60_000_000;
 
 /// Names of the pipeline stages, in order; index = [`Stage`] as usize.
-pub const STAGE_NAMES: [&str; 8] = [
+pub const STAGE_NAMES: [&str; 9] = [
     "latch",
     "perception",
     "features",
     "inference",
+    "quality",
     "control",
     "rear_alert",
     "rss",
@@ -35,14 +36,16 @@ pub enum Stage {
     Features = 2,
     /// GVF inference (all models).
     Inference = 3,
+    /// The online prediction-quality monitor.
+    Quality = 4,
     /// Supervisor and controller.
-    Control = 4,
+    Control = 5,
     /// Rear alert.
-    RearAlert = 5,
+    RearAlert = 6,
     /// RSS safe distances (published beside the predictions).
-    Rss = 6,
+    Rss = 7,
     /// Filling, encoding and publishing the outputs.
-    Publish = 7,
+    Publish = 8,
 }
 
 fn new_histogram() -> Histogram<u64> {

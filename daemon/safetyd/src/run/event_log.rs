@@ -146,6 +146,13 @@ pub enum Event<'a> {
         /// Ticks the fault lasted.
         fault_ticks: u64,
     },
+    /// The quality monitor flagged the predictions unreliable (`STATUS_PREDICTIONS_UNRELIABLE`).
+    PredictionsUnreliable,
+    /// The flag cleared.
+    PredictionsReliable {
+        /// How long it was set, µs.
+        unreliable_for_us: i64,
+    },
     /// Bad input messages of one kind since the last line of that kind.
     Burst {
         /// Which kind.
@@ -245,6 +252,17 @@ impl Event<'_> {
             Event::ModelFaultCleared { fault_ticks } => {
                 tracing::info!(target: "gvf_safetyd::events", utime, fault_ticks, "model fault cleared")
             }
+            Event::PredictionsUnreliable => tracing::warn!(
+                target: "gvf_safetyd::events",
+                utime,
+                "predictions unreliable: worse than the model cards say (see GVF_QUALITY)"
+            ),
+            Event::PredictionsReliable { unreliable_for_us } => tracing::info!(
+                target: "gvf_safetyd::events",
+                utime,
+                unreliable_for_ms = unreliable_for_us / 1000,
+                "predictions reliable again"
+            ),
             Event::Burst { kind, count, first } => {
                 let first = first.as_ref().map_or("", Name::as_str);
                 match kind {
@@ -318,6 +336,8 @@ pub struct Observed<'a> {
     pub supervisor: &'a SupervisorOutput,
     /// The receive-side counters.
     pub input: &'a InputCounts,
+    /// The quality monitor's flag.
+    pub unreliable: bool,
 }
 
 /// The state-change detector (see the module header). All its state is allocated in
@@ -339,6 +359,7 @@ pub struct EventLog {
     /// The supervisor's state after the last tick.
     fail_safe: bool,
     fault_ticks: u64,
+    unreliable_since_us: Option<i64>,
     bursts: [Burst; 5],
     next_health_us: i64,
 }
@@ -367,6 +388,7 @@ impl EventLog {
             fail_safe_since_us: None,
             fail_safe: true,
             fault_ticks: 0,
+            unreliable_since_us: None,
             bursts: [Burst::default(); 5],
             next_health_us: 0,
         }
@@ -380,6 +402,7 @@ impl EventLog {
             latched: pipeline.latched(),
             supervisor: pipeline.supervisor_output(),
             input: &input,
+            unreliable: pipeline.quality().unreliable,
         };
         self.observe(&seen, counters, &mut |e| e.log(now_us));
     }
@@ -493,6 +516,19 @@ impl EventLog {
             });
             self.fault_ticks = 0;
         }
+        match (self.unreliable_since_us, seen.unreliable) {
+            (None, true) => {
+                self.unreliable_since_us = Some(now_us);
+                emit(Event::PredictionsUnreliable);
+            }
+            (Some(from_us), false) => {
+                self.unreliable_since_us = None;
+                emit(Event::PredictionsReliable {
+                    unreliable_for_us: now_us - from_us,
+                });
+            }
+            _ => {}
+        }
         if sup.entered {
             self.fail_safe_since_us = Some(now_us);
             emit(Event::FailSafeEntered {
@@ -568,6 +604,7 @@ mod tests {
         sup: SupervisorOutput,
         input: InputCounts,
         names: Names,
+        unreliable: bool,
     }
 
     impl Rig {
@@ -586,6 +623,7 @@ mod tests {
                 },
                 input: InputCounts::default(),
                 names: Names(Default::default()),
+                unreliable: false,
             }
         }
 
@@ -614,6 +652,7 @@ mod tests {
                 latched: &self.latched,
                 supervisor: &self.sup,
                 input: &self.input,
+                unreliable: self.unreliable,
             };
             let mut out = Vec::new();
             self.log
@@ -777,5 +816,24 @@ mod tests {
         c.telemetry.health_log_period_s = 0.0;
         let mut off = EventLog::new(&c, true);
         assert!((0..100).all(|k| !off.health_due(k * TICK_US)));
+    }
+
+    #[test]
+    fn the_unreliable_flag_logs_once_when_set_and_once_when_cleared() {
+        let mut r = Rig::new();
+        let tick = |r: &mut Rig, k: i64| {
+            r.heard(k, [true, true], true);
+            r.tick(k)
+        };
+        tick(&mut r, 0);
+        r.unreliable = true;
+        assert_eq!(tick(&mut r, 1), ["PredictionsUnreliable"]);
+        assert!(tick(&mut r, 2).is_empty());
+        r.unreliable = false;
+        assert_eq!(
+            tick(&mut r, 5),
+            ["PredictionsReliable { unreliable_for_us: 200000 }"]
+        );
+        assert!(tick(&mut r, 6).is_empty());
     }
 }

@@ -1,20 +1,23 @@
-//! The tick pipeline ([`Pipeline`]): latch → perception → features → GVF inference → supervisor and
-//! controller → rear alert → publish, run in order by [`Pipeline::tick`].
+//! The tick pipeline ([`Pipeline`]): latch → perception → features → GVF inference → quality
+//! monitor → supervisor and controller (or the fallback) → rear alert → publish, run in order by
+//! [`Pipeline::tick`].
 
 use std::time::Instant;
 
 use gvf_core::control::{
-    AlertLevel, ControlMode, ControllerInput, ControllerOutput, RearAlert, RearAlertInput,
-    RearAlertOutput, RuleController, Supervisor, SupervisorInput, SupervisorOutput,
+    AlertLevel, ControlMode, ControllerInput, ControllerOutput, FallbackController, FallbackInput,
+    FallbackOutput, RearAlert, RearAlertInput, RearAlertOutput, RuleController, Supervisor,
+    SupervisorInput, SupervisorOutput,
 };
-use gvf_core::cumulant::{speed_from_prediction_mps, NUM_HORIZONS};
+use gvf_core::cumulant::{speed_cumulant, speed_from_prediction_mps, NUM_HORIZONS};
 use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
+use gvf_core::quality::{QualityInput, QualityOutput};
 use gvf_core::rss::{rss_distances, RssDistances, RssParams};
 use gvf_core::{
     CloudView, Cumulant, EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline,
     SensorKind, GAMMAS,
 };
-use msg_types::{AccCommand, LcmMessage, RearAlert as RearAlertMsg, SafetyState};
+use msg_types::{AccCommand, GvfQuality, LcmMessage, RearAlert as RearAlertMsg, SafetyState};
 use nalgebra::Isometry3;
 
 use crate::config::Config;
@@ -24,7 +27,7 @@ use crate::model::{GvfModel, ModelError};
 use crate::output::OutputSink;
 use crate::output::{Stage, Telemetry};
 use crate::run::Clock;
-use crate::stages::{Latch, LatchCounts, LatchOutput};
+use crate::stages::{Latch, LatchCounts, LatchOutput, QualityStage};
 
 /// What every stage gets: the tick number and the tick time (read once, at the top).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -106,6 +109,8 @@ pub struct TickOutputs {
     pub safety: SafetyState,
     /// `rear_alert_t`.
     pub alert: RearAlertMsg,
+    /// Whether this tick published `gvf_quality_t` (its content: [`Pipeline::quality_message`]).
+    pub quality_published: bool,
 }
 
 /// Sensor set-up resolved from the config.
@@ -126,6 +131,7 @@ pub struct Pipeline {
     sensor_stale_us: i64,
     ego_stale_us: i64,
     channels: [String; 3],
+    quality_channel: String,
     rss: RssParams,
     rss_out: RssDistances,
     controller_h: usize,
@@ -139,10 +145,15 @@ pub struct Pipeline {
     features_out: Features,
     models: Models,
     predictions: Predictions,
+    quality: QualityStage,
+    quality_in: QualityInput,
+    quality_out: QualityOutput,
     supervisor: Supervisor,
     supervisor_out: SupervisorOutput,
     controller: RuleController,
     controller_out: ControllerOutput,
+    fallback: FallbackController,
+    fallback_out: FallbackOutput,
     alert: RearAlert,
     alert_out: RearAlertOutput,
     command_mps: Option<f64>,
@@ -157,6 +168,7 @@ fn mode_code(mode: ControlMode) -> i8 {
         ControlMode::SafetyDecelerate => AccCommand::MODE_SAFETY_DECELERATE,
         ControlMode::Hold => AccCommand::MODE_HOLD,
         ControlMode::FailSafe => AccCommand::MODE_FAIL_SAFE,
+        ControlMode::Fallback => AccCommand::MODE_FALLBACK,
     }
 }
 
@@ -197,6 +209,14 @@ impl Pipeline {
         outputs.safety.front_predictions = vec![0.0; NUM_HORIZONS];
         outputs.safety.rear_predictions = vec![0.0; NUM_HORIZONS];
         let b = &config.bus;
+        let quality = QualityStage::new(config, &models)?;
+        // Room for the largest output (gvf_quality_t's rows are sized now), so no tick grows it.
+        let encode_capacity = quality.message().encoded_len().max(512);
+        let fallback = FallbackController::new(config.quality.fallback_params(
+            config.rss,
+            config.controller.v_target_mps,
+            config.period_s(),
+        ))?;
         Ok(Self {
             latch: Latch::new(
                 sensors.len(),
@@ -211,6 +231,7 @@ impl Pipeline {
                 b.safety_state_channel.clone(),
                 b.rear_alert_channel.clone(),
             ],
+            quality_channel: b.gvf_quality_channel.clone(),
             rss: config.rss,
             rss_out: RssDistances::default(),
             controller_h,
@@ -223,15 +244,20 @@ impl Pipeline {
             features_out: Features::default(),
             models,
             predictions: Predictions::default(),
+            quality,
+            quality_in: QualityInput::default(),
+            quality_out: QualityOutput::default(),
             supervisor: Supervisor::new(config.supervisor_params())?,
             supervisor_out: SupervisorOutput::default(),
             controller: RuleController::new(config.controller_params())?,
             controller_out: ControllerOutput::default(),
+            fallback,
+            fallback_out: FallbackOutput::default(),
             alert: RearAlert::new(config.rear_alert_params())?,
             alert_out: RearAlertOutput::default(),
             command_mps: None,
             outputs,
-            encode_buf: Vec::with_capacity(512),
+            encode_buf: Vec::with_capacity(encode_capacity),
             counts: TickCounts::default(),
         })
     }
@@ -271,6 +297,16 @@ impl Pipeline {
     /// The last tick's latched inputs and their ages.
     pub fn latched(&self) -> &LatchOutput {
         &self.latch_out
+    }
+
+    /// The last tick's quality figures and flag.
+    pub fn quality(&self) -> &QualityOutput {
+        &self.quality_out
+    }
+
+    /// The last `gvf_quality_t` filled (published when [`TickOutputs::quality_published`]).
+    pub fn quality_message(&self) -> &GvfQuality {
+        self.quality.message()
     }
 
     /// The last tick's supervisor decision.
@@ -365,6 +401,37 @@ impl Pipeline {
         Self::run_models(&mut self.models, &self.features_out, &mut scratch);
     }
 
+    /// The quality monitor's input: this tick's predictions, the cumulants the perception
+    /// measured now (the previous tick's `c_{t+1}`), the action the features used, and whether
+    /// the tick is one the supervisor would trust.
+    fn stage_quality(&mut self, now_us: i64) {
+        let p = &self.perception_out;
+        let ego = self.latch_out.ego.as_ref().filter(|_| {
+            self.latch_out
+                .ego_age_us
+                .is_some_and(|a| a <= self.ego_stale_us)
+        });
+        let sensors_fresh = self
+            .latch_out
+            .oldest_sensor_age_us
+            .is_some_and(|a| a <= self.sensor_stale_us);
+        let q = &mut self.quality_in;
+        q.valid = ego.is_some() && sensors_fresh && !self.predictions.fault;
+        q.action_mps = ego.map_or(f32::NAN, |l| l.ego.applied_target_speed_mps as f32);
+        q.predictions = [
+            self.predictions.front,
+            self.predictions.rear,
+            self.predictions.speed,
+        ];
+        q.cumulants = [
+            p.front_cumulant(),
+            p.rear_cumulant(),
+            ego.map_or(f32::NAN, |l| speed_cumulant(l.ego.speed_mps as f32)),
+        ];
+        self.quality
+            .process(now_us, &self.quality_in, &mut self.quality_out);
+    }
+
     fn stage_control(&mut self, now_us: i64) {
         if self.command_mps.is_none() {
             // Start from what the vehicle is doing, if known.
@@ -393,7 +460,24 @@ impl Pipeline {
                 mode: ControlMode::FailSafe,
                 effective_prediction: finite_or_zero(front),
             };
+        } else if self.quality_out.unreliable && self.quality.fallback_enabled() {
+            // No learned prediction: the RSS distance to the tracked lead.
+            self.controller.reset();
+            let p = &self.perception_out;
+            let input = FallbackInput {
+                lead_gap_m: p.front_range_m,
+                lead_speed_mps: p.ego_speed_mps + p.front_range_rate_mps,
+                a_prev_mps: a_prev,
+            };
+            self.fallback
+                .process(now_us, &input, &mut self.fallback_out);
+            self.controller_out = ControllerOutput {
+                target_speed_mps: self.fallback_out.target_speed_mps,
+                mode: ControlMode::Fallback,
+                effective_prediction: finite_or_zero(front),
+            };
         } else {
+            self.fallback.reset();
             let input = ControllerInput {
                 front_prediction: front,
                 a_prev_mps: a_prev,
@@ -467,6 +551,9 @@ impl Pipeline {
         if !p.rear_tracked {
             flags |= SafetyState::STATUS_NO_REAR_TRACK;
         }
+        if self.quality_out.unreliable {
+            flags |= SafetyState::STATUS_PREDICTIONS_UNRELIABLE;
+        }
         s.status_flags = flags;
 
         let a = &mut o.alert;
@@ -485,6 +572,19 @@ impl Pipeline {
             self.encode_buf.clear();
             msg.encode_to(&mut self.encode_buf);
             if sink.publish(ctx.now_us, channel, &self.encode_buf).is_err() {
+                self.counts.publish_errors += 1;
+            }
+        }
+        self.outputs.quality_published = self.quality.due(ctx.tick);
+        if self.outputs.quality_published {
+            self.encode_buf.clear();
+            self.quality
+                .fill(ctx.now_us, ctx.tick, &self.quality_out)
+                .encode_into(&mut self.encode_buf);
+            if sink
+                .publish(ctx.now_us, &self.quality_channel, &self.encode_buf)
+                .is_err()
+            {
                 self.counts.publish_errors += 1;
             }
         }
@@ -522,6 +622,8 @@ impl Pipeline {
         lap(telemetry, Stage::Features);
         self.stage_inference();
         lap(telemetry, Stage::Inference);
+        self.stage_quality(now_us);
+        lap(telemetry, Stage::Quality);
         self.stage_control(now_us);
         lap(telemetry, Stage::Control);
         self.stage_alert(now_us);

@@ -7,7 +7,7 @@ use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
 use gvf_core::{Cumulant, FeatureSchema, GAMMAS};
 use gvf_train::card::{export_layers, CardInputs};
 use gvf_train::net::LayerWeights;
-use msg_types::{AccCommand, EgoState, LcmMessage, PointCloud, RearAlert, SafetyState};
+use msg_types::{AccCommand, EgoState, GvfQuality, LcmMessage, PointCloud, RearAlert, SafetyState};
 
 use crate::config::Config;
 use crate::input::{InputCounters, InputDecoder};
@@ -535,7 +535,9 @@ fn same_inputs_give_byte_identical_outputs() {
     };
     let a = run();
     let b = run();
-    assert_eq!(a.len(), 90);
+    // Three outputs per tick, and gvf_quality_t on ticks 0 and 20.
+    assert_eq!(a.len(), 92);
+    assert_eq!(a.iter().filter(|m| m.channel == "GVF_QUALITY").count(), 2);
     assert_eq!(a, b);
 }
 
@@ -545,15 +547,19 @@ fn outputs_decode_with_the_tick_time_and_number() {
     rig.tick(World::default());
     rig.tick(World::default());
     let m = &rig.sink.messages;
-    assert_eq!(m.len(), 6);
-    let acc = AccCommand::decode(&m[3].data).unwrap();
+    // Tick 0: the three outputs and the first gvf_quality_t; tick 1: the three outputs.
+    assert_eq!(m.len(), 7);
+    assert_eq!(m[3].channel, "GVF_QUALITY");
+    let q = GvfQuality::decode(&m[3].data).unwrap();
+    assert_eq!((q.utime, q.tick), (START_US, 0));
+    let acc = AccCommand::decode(&m[4].data).unwrap();
     assert_eq!((acc.utime, acc.tick), (START_US + PERIOD_US, 1));
-    assert_eq!(m[3].channel, "ACC_COMMAND");
-    assert_eq!(m[4].channel, "SAFETY_STATE");
-    assert_eq!(m[5].channel, "REAR_ALERT");
-    let s = SafetyState::decode(&m[4].data).unwrap();
+    assert_eq!(m[4].channel, "ACC_COMMAND");
+    assert_eq!(m[5].channel, "SAFETY_STATE");
+    assert_eq!(m[6].channel, "REAR_ALERT");
+    let s = SafetyState::decode(&m[5].data).unwrap();
     assert_eq!(s.tick, 1);
-    RearAlert::decode(&m[5].data).unwrap();
+    RearAlert::decode(&m[6].data).unwrap();
 }
 
 #[test]
@@ -588,4 +594,115 @@ fn the_native_engine_refuses_a_model_that_gives_nan_on_a_probe() {
     };
     let err = err.to_string();
     assert!(err.contains("front.onnx") && err.contains("probe"), "{err}");
+}
+
+/// Give a hand-built card a held-out RMSE of `rmse` for every horizon (what `gvf-tools
+/// eval-predictions` records), so the quality monitor has a reference.
+fn set_card_rmse(card: &Path, rmse: f64) {
+    let mut c: gvf_core::model_card::ModelCard =
+        serde_json::from_str(&std::fs::read_to_string(card).unwrap()).unwrap();
+    for g in GAMMAS {
+        c.metrics.insert(format!("eval.all.gamma_{g}.rmse"), rmse);
+    }
+    std::fs::write(card, serde_json::to_string_pretty(&c).unwrap()).unwrap();
+}
+
+/// A front model that always says "safe" in a world whose front box is always occupied: the
+/// quality monitor sets the flag as soon as enough returns are known, and the controller falls
+/// back (or, with `quality.fallback = false`, only reports it).
+fn run_against_a_wrong_model(fallback: bool) -> (Rig, Vec<TickOutputs>) {
+    let mut config = config_with_models(&format!("qual{fallback}"), Logit::Bias(5.0));
+    set_card_rmse(&config.models.front_card, 0.05);
+    config.quality.fallback = fallback;
+    let mut rig = Rig::new(config);
+    // A car 8 m ahead, as fast as the ego (no Doppler): inside the 34 m front box.
+    let close = World {
+        front_range_m: Some(8.0),
+        ..World::default()
+    };
+    let outs = (0..200).map(|_| rig.tick(close)).collect();
+    (rig, outs)
+}
+
+#[test]
+fn a_wrong_model_sets_the_unreliable_bit_and_the_fallback_commands() {
+    let (rig, outs) = run_against_a_wrong_model(true);
+    let unreliable =
+        |o: &TickOutputs| o.safety.status_flags & SafetyState::STATUS_PREDICTIONS_UNRELIABLE != 0;
+    // gamma 0.95: the first return is known at tick 90 (n = 90), the 100th counted one at 189.
+    let first = outs.iter().position(unreliable).expect("the bit was set");
+    assert_eq!(first, 189);
+    assert!(outs[first..].iter().all(unreliable), "it stays set");
+    let o = &outs[first];
+    assert_eq!(o.acc.mode, AccCommand::MODE_FALLBACK);
+    // The RSS distance to a car 8 m ahead at 10 m/s allows about 2.7 m/s (5 m margin): the
+    // command ramps down at 6 m/s² from the rule controller's 10 m/s.
+    let before = outs[first - 1].acc.target_speed_mps;
+    assert!(
+        (before - o.acc.target_speed_mps - 0.3).abs() < 1e-6,
+        "{before} -> {:?}",
+        o.acc
+    );
+    assert!(outs[first - 1].acc.mode != AccCommand::MODE_FALLBACK);
+    // The last gvf_quality_t (tick 180, before the flag): 18 rows (3 models × 3 gammas × 2
+    // windows); the front rows carry the card's RMSE and the threshold 3 × 0.05.
+    let q = GvfQuality::decode(
+        &rig.sink
+            .messages
+            .iter()
+            .rev()
+            .find(|m| m.channel == "GVF_QUALITY")
+            .unwrap()
+            .data,
+    )
+    .unwrap();
+    assert_eq!((q.tick, q.num_rows, q.unreliable), (180, 18, 0));
+    assert_eq!(q.fallback_enabled, 1);
+    assert_eq!(q.cumulant[0], GvfQuality::CUMULANT_FRONT);
+    assert_eq!(
+        (q.gamma[0], q.window_s[0], q.window_s[1]),
+        (0.95, 10.0, 60.0)
+    );
+    assert_eq!(q.return_ticks[0], 90);
+    assert_eq!((q.matured_ticks[0], q.counted_ticks[0]), (91, 91));
+    assert!(q.rmse[0] > 0.9, "{q:?}");
+    assert!((q.card_rmse[0] - 0.05).abs() < 1e-6 && (q.threshold_rmse[0] - 0.15).abs() < 1e-6);
+    assert_eq!(
+        q.over_threshold[0], 0,
+        "91 counted ticks are not enough yet"
+    );
+    // The other models' cards have no held-out RMSE: shown, not judged.
+    assert!(q.card_rmse[6].is_nan() && q.threshold_rmse[6].is_nan());
+    assert_eq!(q.cumulant[12], GvfQuality::CUMULANT_SPEED);
+}
+
+#[test]
+fn without_the_fallback_the_bit_is_only_reported() {
+    let (_, outs) = run_against_a_wrong_model(false);
+    let o = outs.last().unwrap();
+    assert_ne!(
+        o.safety.status_flags & SafetyState::STATUS_PREDICTIONS_UNRELIABLE,
+        0
+    );
+    assert!(outs.iter().all(|o| o.acc.mode != AccCommand::MODE_FALLBACK));
+}
+
+#[test]
+fn the_core_status_bits_and_modes_are_the_contracts() {
+    use gvf_core::control::status;
+    for (core, wire) in [
+        (status::STALE_SENSOR, SafetyState::STATUS_STALE_SENSOR),
+        (status::NO_EGO_STATE, SafetyState::STATUS_NO_EGO_STATE),
+        (status::MODEL_FAULT, SafetyState::STATUS_MODEL_FAULT),
+        (status::FAIL_SAFE, SafetyState::STATUS_FAIL_SAFE),
+        (status::BAD_POINTS, SafetyState::STATUS_BAD_POINTS),
+        (status::NO_REAR_TRACK, SafetyState::STATUS_NO_REAR_TRACK),
+        (status::RECOVERING, SafetyState::STATUS_RECOVERING),
+        (
+            status::PREDICTIONS_UNRELIABLE,
+            SafetyState::STATUS_PREDICTIONS_UNRELIABLE,
+        ),
+    ] {
+        assert_eq!(core, wire);
+    }
 }
