@@ -958,3 +958,112 @@ fn closed_loop_emergency_stop_over_udpm_with_python_peer_and_record_replay() {
         },
     );
 }
+
+/// The daemon's online quality monitor, on a replayed log whose ego follows the target policy,
+/// agrees with the scoring of `gvf-tools eval-predictions` on the same episode within 0.01: the
+/// daemon's own published predictions and cumulants (`SAFETY_STATE`) scored as
+/// `gvf_train::evaluate::score` scores an episode (Monte-Carlo returns from
+/// `gvf_train::returns::discounted_returns`, known where the missing tail weighs at most
+/// `TAIL_TOLERANCE`, RMSE by `gvf_train::metrics::rmse`) over the steps the monitor had scored,
+/// against the RMSE of the long window in the replay's last `GVF_QUALITY` (n-step returns
+/// bootstrapped with the current prediction).
+#[test]
+fn the_quality_monitor_agrees_with_eval_predictions_on_a_replayed_log() {
+    use gvf_core::quality::horizon_ticks;
+    use gvf_train::metrics::rmse;
+    use gvf_train::returns::discounted_returns;
+    use gvf_train::run::TAIL_TOLERANCE;
+    use msg_types::{GvfQuality, SafetyState};
+
+    let dir = TempDir::new("daemon-quality");
+    let (cards, which) = model_cards(&dir.join("models"));
+    eprintln!("quality agreement with {which}");
+    // One long window over the whole episode. The simulator's `target-policy` driver walks
+    // with the default σ of 0.5 m/s per step, not the cards' 0.1: a spread wide enough for it
+    // counts its ticks (both sides then score the same predictions against the same returns).
+    let mut c = config_with(&cards);
+    c.quality.long_window_s = 3600.0;
+    c.quality.spread_sigmas = 30.0;
+    let config = dir.join("gvf.toml");
+    std::fs::write(&config, c.to_toml()).unwrap();
+    let input = dir.join("pi.lcmlog");
+    record_sim_log(
+        &workspace_bin("gvf-tools"),
+        &input,
+        // 60 s without a collision, with traffic ahead and behind.
+        "random",
+        12,
+        60.0,
+        &["--driver", "target-policy"],
+    );
+    let out = dir.join("out.lcmlog");
+    replay(&input, &out, &config);
+    let events = read_log(&out);
+    let states: Vec<SafetyState> = events
+        .iter()
+        .filter(|e| e.channel == "SAFETY_STATE")
+        .map(|e| SafetyState::decode(&e.data).unwrap())
+        .collect();
+    let quality = events
+        .iter()
+        .filter(|e| e.channel == "GVF_QUALITY")
+        .map(|e| GvfQuality::decode(&e.data).unwrap())
+        .next_back()
+        .expect("gvf_quality_t");
+    assert!(
+        states.windows(2).all(|w| w[1].tick == w[0].tick + 1),
+        "no skipped tick"
+    );
+    let first = states[0].tick;
+    for (cumulant, code) in [
+        (Cumulant::Front, GvfQuality::CUMULANT_FRONT),
+        (Cumulant::Rear, GvfQuality::CUMULANT_REAR),
+    ] {
+        for (h, &gamma) in GAMMAS.iter().enumerate() {
+            let (pred, now): (Vec<f32>, Vec<f32>) = states
+                .iter()
+                .map(|s| match cumulant {
+                    Cumulant::Front => (s.front_predictions[h], f32::from(s.front_safe)),
+                    _ => (s.rear_predictions[h], f32::from(s.rear_safe)),
+                })
+                .unzip();
+            // Prediction t against c_{t+1}, c_{t+2}, ...: the cumulant of the next tick on.
+            let next = &now[1..];
+            let ret = discounted_returns(next, &vec![1.0; next.len()], gamma, TAIL_TOLERANCE);
+            // The predictions the monitor had scored by its last message: those at least n
+            // ticks older than it (their Monte-Carlo returns run on to the end of the log).
+            let scored = (quality.tick - first) as usize + 1 - horizon_ticks(gamma);
+            let (p, g): (Vec<f32>, Vec<f32>) = pred
+                .iter()
+                .zip(ret.value.iter().zip(&ret.known))
+                .take(scored)
+                .filter(|(_, (_, &k))| k)
+                .map(|(&p, (&g, _))| (p, g))
+                .unzip();
+            assert_eq!(p.len(), scored, "every scored step has a known return");
+            let eval = rmse(&p, &g).expect("known returns");
+            let row = (0..quality.num_rows as usize)
+                .find(|&r| {
+                    quality.cumulant[r] == code
+                        && quality.gamma[r] == gamma
+                        && quality.window_s[r] == 3600.0
+                })
+                .expect("the long-window row");
+            let monitor = f64::from(quality.rmse[row]);
+            eprintln!(
+                "{} gamma {gamma}: eval-predictions RMSE {eval:.4} over {} steps, monitor {monitor:.4} over {} counted of {} ({:.3})",
+                cumulant.as_str(),
+                p.len(),
+                quality.counted_ticks[row],
+                quality.matured_ticks[row],
+                quality.counted_fraction[row]
+            );
+            assert!(quality.counted_fraction[row] > 0.9, "{quality:?}");
+            assert!(
+                (eval - monitor).abs() < 0.01,
+                "{} gamma {gamma}: eval {eval} vs monitor {monitor}",
+                cumulant.as_str()
+            );
+        }
+    }
+}
