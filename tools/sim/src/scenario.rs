@@ -106,6 +106,11 @@ pub struct ScenarioParams {
     pub rear_driver: DriverType,
     /// Random events per vehicle per minute (hard brakes, slowdowns, accelerations, lapses).
     pub random_events_per_min: f64,
+    /// The front radar is mounted this much higher than the rig says (m); the clouds are in
+    /// the moved sensor's frame while the daemon keeps its configured extrinsics.
+    pub front_sensor_raise_m: f64,
+    /// The front radar is pitched down by this much more than the rig says (degrees).
+    pub front_sensor_pitch_down_deg: f64,
 }
 
 /// The parameter keys accepted by `ScenarioParams::set`.
@@ -134,6 +139,8 @@ pub const PARAM_KEYS: &[&str] = &[
     "rear_gap_m",
     "rear_driver",
     "random_events_per_min",
+    "front_sensor_raise_m",
+    "front_sensor_pitch_down_deg",
 ];
 
 fn parse_f64(key: &str, value: &str) -> Result<f64, SimError> {
@@ -204,6 +211,8 @@ impl ScenarioParams {
             rear_gap_m: 30.0,
             rear_driver: DriverType::Attentive,
             random_events_per_min: 0.0,
+            front_sensor_raise_m: 0.0,
+            front_sensor_pitch_down_deg: 0.0,
         };
         match kind {
             ScenarioKind::EmergencyStop => ScenarioParams {
@@ -297,6 +306,18 @@ impl ScenarioParams {
                     })?
             }
             "random_events_per_min" => self.random_events_per_min = nn()?,
+            "front_sensor_raise_m" => self.front_sensor_raise_m = f()?,
+            "front_sensor_pitch_down_deg" => {
+                let v = f()?;
+                if v.abs() > 45.0 {
+                    return Err(SimError::BadParam {
+                        key: key.into(),
+                        value: value.into(),
+                        reason: "must be within ±45 degrees".into(),
+                    });
+                }
+                self.front_sensor_pitch_down_deg = v;
+            }
             _ => {
                 return Err(SimError::UnknownParam(
                     key.to_string(),

@@ -6,7 +6,7 @@ use crate::delay::Perception;
 use crate::ego::{EgoCommand, EgoParams, EgoVehicle};
 use crate::geometry::{car, front_x_m, rear_x_m, VehicleGeometry, EGO_GEOMETRY};
 use crate::scenario::{ScenarioKind, ScenarioParams, ScenarioSpec};
-use crate::sensors::rig::{default_rig, SensorModelSpec, SensorSpec};
+use crate::sensors::rig::{default_rig, SensorModelSpec, SensorSpec, RADAR_FRONT_ID};
 use crate::sensors::scene::{Scene, SceneBox};
 use crate::sensors::{Cloud, LidarModel, RadarModel, SensorCloud, SensorFrame};
 use crate::traffic::{DriverType, RandomEvents, ScheduledEvent, Vehicle, VehicleEvent};
@@ -151,6 +151,17 @@ fn random_geometry(rng: &mut StdRng) -> VehicleGeometry {
     car(length_m, width_m, rng.random_range(1.4..1.7))
 }
 
+/// The front radar where the scenario's `front_sensor_raise_m` and `front_sensor_pitch_down_deg`
+/// put it (a sensor moved without telling the daemon); every other sensor as given.
+fn mount_shifted(mut spec: SensorSpec, params: &ScenarioParams) -> SensorSpec {
+    if spec.id == RADAR_FRONT_ID {
+        spec.extrinsics.z_m += params.front_sensor_raise_m as f32;
+        // Positive pitch about y turns the x axis towards −z: nose down.
+        spec.extrinsics.pitch_rad += params.front_sensor_pitch_down_deg.to_radians() as f32;
+    }
+    spec
+}
+
 impl World {
     /// A world with the default radar rig (`sensors::default_rig()`).
     pub fn new(spec: &ScenarioSpec, seed: u64) -> World {
@@ -173,6 +184,7 @@ impl World {
         let vehicles = build_traffic(&params, &ego, &ego_geometry, &mut scen_rng);
         let sensors = rig
             .into_iter()
+            .map(|spec| mount_shifted(spec, &params))
             .enumerate()
             .map(|(i, spec)| {
                 let s = derive_seed(seed, STREAM_SENSOR_BASE + i as u64);

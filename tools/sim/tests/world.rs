@@ -213,3 +213,42 @@ fn same_seed_same_world_and_sensing_does_not_change_traffic() {
     assert_eq!(a, d);
     assert_eq!(pa, pd);
 }
+
+#[test]
+fn a_moved_front_sensor_is_mounted_where_the_parameters_say() {
+    let mut nominal = World::new(&spec("follow-and-stop", &[]), 1);
+    let mut moved = World::new(
+        &spec(
+            "follow-and-stop",
+            &[
+                ("front_sensor_raise_m", "0.5"),
+                ("front_sensor_pitch_down_deg", "3"),
+            ],
+        ),
+        1,
+    );
+    let (a, b) = (nominal.rig(), moved.rig());
+    assert!((b[0].extrinsics.z_m - a[0].extrinsics.z_m - 0.5).abs() < 1e-6);
+    assert!((b[0].extrinsics.pitch_rad - 3f32.to_radians()).abs() < 1e-6);
+    // The rear radar is untouched.
+    assert_eq!(a[1], b[1]);
+    // The lead's returns, in the tilted sensor frame, come from higher up than the nominal
+    // mounting sees them: a point ahead at range r lies r·sin(3°) above the sensor's x axis.
+    let (mut fa, mut fb) = (SensorFrame::default(), SensorFrame::default());
+    nominal.sense(&mut fa);
+    moved.sense(&mut fb);
+    let mean_z = |f: &SensorFrame| {
+        let c = &f.clouds[0].cloud;
+        c.z.iter().sum::<f32>() / c.z.len().max(1) as f32
+    };
+    assert!(!fb.clouds[0].cloud.z.is_empty());
+    assert!(
+        mean_z(&fb) > mean_z(&fa) + 1.0,
+        "{} vs {}",
+        mean_z(&fb),
+        mean_z(&fa)
+    );
+    assert!(spec("follow-and-stop", &[])
+        .set("front_sensor_pitch_down_deg", "50")
+        .is_err());
+}
