@@ -46,14 +46,17 @@ pub struct QualityParams {
     /// Length of each sliding window in ticks (short, long); the long one is the larger.
     pub window_ticks: [usize; NUM_WINDOWS],
     /// Largest change of the applied target speed between two ticks that still counts as
-    /// following the target policy, m/s (its spread: a multiple of its σ).
+    /// following the target policy, m/s (its spread: a multiple of its σ). Over the `n` ticks of
+    /// a return the actions must also stay within `spread_mps · √n` of each other (the spread
+    /// of the policy's random walk over `n` steps): a controller that brakes or accelerates
+    /// steadily moves little per tick but far from what the policy would do.
     pub spread_mps: f32,
-    /// The prediction counts as unreliable when a window's RMSE exceeds `factor` times the
-    /// reference RMSE.
-    pub factor: f64,
-    /// Cleared only while every window's RMSE stays below `clear_factor` times the reference
-    /// (`clear_factor ≤ factor`: the hysteresis).
-    pub clear_factor: f64,
+    /// Per model (front, rear, speed): the prediction counts as unreliable when a window's
+    /// RMSE exceeds this times the reference RMSE.
+    pub factor: [f64; NUM_MODELS],
+    /// Cleared only while every window's RMSE stays below `clear_fraction` of its threshold
+    /// (in (0, 1]: the hysteresis).
+    pub clear_fraction: f64,
     /// The reference RMSE is the card's held-out RMSE, but at least this.
     pub rmse_floor: f64,
     /// A window takes part in the decision only with at least this many counted samples.
@@ -78,21 +81,21 @@ impl QualityParams {
                 format!("spread {} m/s must be finite and >= 0", self.spread_mps),
             ));
         }
-        if !(self.factor.is_finite() && self.factor > 0.0) {
-            return Err(ParamError::new(
-                "factor",
-                format!("{} must be finite and > 0", self.factor),
-            ));
-        }
-        if !(self.clear_factor.is_finite() && self.clear_factor > 0.0)
-            || self.clear_factor > self.factor
+        for (field, f) in ["factor_front", "factor_rear", "factor_speed"]
+            .into_iter()
+            .zip(self.factor)
         {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(ParamError::new(
+                    field,
+                    format!("{f} must be finite and > 0"),
+                ));
+            }
+        }
+        if !(self.clear_fraction > 0.0 && self.clear_fraction <= 1.0) {
             return Err(ParamError::new(
-                "clear_factor",
-                format!(
-                    "{} must be finite, > 0 and <= factor = {}",
-                    self.clear_factor, self.factor
-                ),
+                "clear_fraction",
+                format!("{} must be in (0, 1]", self.clear_fraction),
             ));
         }
         if !(self.rmse_floor.is_finite() && self.rmse_floor >= 0.0) {
@@ -110,10 +113,12 @@ impl QualityParams {
                 ),
             ));
         }
-        if self.gammas.iter().any(|g| !(*g > 0.0 && *g < 1.0)) {
+        if self.gammas.iter().any(|g| !(*g > 0.0 && *g < 1.0))
+            || self.gammas.windows(2).any(|w| w[0] > w[1])
+        {
             return Err(ParamError::new(
                 "gammas",
-                format!("{:?} must be in (0, 1)", self.gammas),
+                format!("{:?} must be in (0, 1) and ascending", self.gammas),
             ));
         }
         Ok(())
@@ -302,6 +307,12 @@ pub struct QualityMonitor {
     prev_action_mps: Option<f32>,
     /// Last tick whose action left the target policy's spread.
     last_off_policy: Option<u64>,
+    /// Actions of the last `n_max + 1` ticks, by tick modulo that (`NaN`: unknown).
+    actions: Vec<f32>,
+    /// Per horizon: the largest range of actions over a return's `n + 1` ticks that counts.
+    envelope_mps: [f32; NUM_HORIZONS],
+    /// Per horizon, this tick: the actions over the maturing return stayed in the envelope.
+    in_envelope: [bool; NUM_HORIZONS],
     unreliable: bool,
     clear_run: usize,
 }
@@ -369,12 +380,18 @@ impl QualityMonitor {
                 }
             })
             .collect();
+        let envelope_mps = params
+            .gammas
+            .map(|g| params.spread_mps * (horizon_ticks(g) as f32).sqrt());
         Ok(Self {
             params,
             models,
             tick: 0,
             prev_action_mps: None,
             last_off_policy: None,
+            actions: vec![f32::NAN; n_max + 1],
+            envelope_mps,
+            in_envelope: [false; NUM_HORIZONS],
             unreliable: false,
             clear_run: 0,
         })
@@ -407,6 +424,8 @@ impl QualityMonitor {
             self.last_off_policy = Some(k);
         }
         self.prev_action_mps = (input.valid && action.is_finite()).then_some(action);
+        self.envelope(k, if input.valid { action } else { f32::NAN });
+        let in_envelope = self.in_envelope;
         let long = self.params.window_ticks[NUM_WINDOWS - 1];
         let windows = self.params.window_ticks;
         let last_off = self.last_off_policy;
@@ -456,7 +475,7 @@ impl QualityMonitor {
                     let ret = sum + hz.gamma_n * v;
                     let err = hz.predictions[(t % np1) as usize] - ret;
                     s.matured = true;
-                    s.counted = counts_from(t);
+                    s.counted = counts_from(t) && in_envelope[h];
                     s.err_q = quantise(err);
                     s.sq_q = quantise(err * err);
                 }
@@ -475,6 +494,34 @@ impl QualityMonitor {
         self.decide(out);
     }
 
+    /// Record tick `k`'s action and, for each horizon, whether the actions over the return
+    /// maturing now (ticks `k − n ..= k`) stayed within its envelope: one backward pass over
+    /// the longest horizon serves all of them.
+    fn envelope(&mut self, k: u64, action: f32) {
+        let len = self.actions.len() as u64;
+        self.actions[(k % len) as usize] = action;
+        let ns = self.params.gammas.map(horizon_ticks);
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        let mut h_next = 0;
+        // Horizons in increasing n (the gammas are increasing).
+        let deepest = ns.iter().copied().filter(|&n| n as u64 <= k).max();
+        self.in_envelope = [false; NUM_HORIZONS];
+        let Some(deepest) = deepest else {
+            return;
+        };
+        let mut known = true;
+        for j in 0..=deepest as u64 {
+            let a = self.actions[((k - j) % len) as usize];
+            known &= a.is_finite();
+            lo = lo.min(a);
+            hi = hi.max(a);
+            while h_next < NUM_HORIZONS && ns[h_next] as u64 == j {
+                self.in_envelope[h_next] = known && hi - lo <= self.envelope_mps[h_next];
+                h_next += 1;
+            }
+        }
+    }
+
     fn decide(&mut self, out: &mut QualityOutput) {
         let mut any_over = false;
         let mut all_clear = true;
@@ -485,8 +532,8 @@ impl QualityMonitor {
                 } else {
                     None
                 };
-                out.threshold_rmse[m][h] =
-                    reference.map_or(f32::NAN, |r| (r * self.params.factor) as f32);
+                let factor = self.params.factor[m];
+                out.threshold_rmse[m][h] = reference.map_or(f32::NAN, |r| (r * factor) as f32);
                 for w in 0..NUM_WINDOWS {
                     let f = if self.models[m].slot.present {
                         self.models[m].horizons[h].sums[w].figures()
@@ -502,11 +549,11 @@ impl QualityMonitor {
                     let enough = f.counted as usize >= self.params.min_counted_ticks;
                     let rmse = f64::from(f.rmse);
                     let over = match reference {
-                        Some(r) if enough => rmse > r * self.params.factor,
+                        Some(r) if enough => rmse > r * factor,
                         _ => false,
                     };
                     if let Some(r) = reference {
-                        if enough && rmse >= r * self.params.clear_factor {
+                        if enough && rmse >= r * factor * self.params.clear_fraction {
                             all_clear = false;
                         }
                     }

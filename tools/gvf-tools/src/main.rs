@@ -1,11 +1,12 @@
 //! gvf-tools: the project's command line. A thin dispatcher: each command lives in its own
-//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`).
+//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `quality/`, `bench/`).
 
 mod bench;
 mod demo;
 mod eval;
 mod exit;
 mod experiments;
+mod quality;
 mod sim;
 mod train;
 
@@ -28,6 +29,9 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluate the GVFs against realised returns on held-out scenarios; tables and plots.
     EvalPredictions(eval::EvalArgs),
+    /// The daemon's prediction-quality monitor closed loop: false sets on nominal traffic,
+    /// detection and fallback in shifted worlds.
+    Quality(quality::QualityArgs),
 }
 
 fn main() {
@@ -45,6 +49,7 @@ fn main() {
         Command::Bench(a) => bench::run(&a),
         Command::Train(a) => train::run(&a),
         Command::EvalPredictions(a) => eval::run(&a),
+        Command::Quality(a) => quality::run(&a),
     };
     if let Err(e) = result {
         eprintln!("gvf-tools: error: {e:#}");

@@ -12,8 +12,8 @@ fn params(short: usize, long: usize) -> QualityParams {
         gammas: G,
         window_ticks: [short, long],
         spread_mps: 0.3,
-        factor: 3.0,
-        clear_factor: 2.0,
+        factor: [3.0; NUM_MODELS],
+        clear_fraction: 2.0 / 3.0,
         rmse_floor: 0.0,
         min_counted_ticks: 1,
         clear_hold_ticks: 2,
@@ -191,8 +191,24 @@ fn only_ticks_that_follow_the_target_policy_count() {
 }
 
 #[test]
+fn a_steady_ramp_within_the_per_tick_spread_still_leaves_the_policy_over_a_long_return() {
+    // 0.15 m/s per tick is inside the 0.3 m/s spread of one tick, but over a return of n ticks
+    // the actions must stay within 0.3·√n: n = 3 (gamma 0.1 and 0.2) allows 0.52, the ramp
+    // moves 0.45; n = 7 (gamma 0.5) allows 0.79, the ramp moves 1.05.
+    let mut q = QualityMonitor::new(params(20, 20), front_only(0.05)).unwrap();
+    let mut out = QualityOutput::default();
+    for k in 0..40 {
+        q.process(&input([1.0; 3], 1.0, 10.0 + 0.15 * k as f32), &mut out);
+    }
+    let f = |h: usize| out.figures[0][h][0];
+    assert_eq!((f(0).matured, f(0).counted), (20, 20));
+    assert_eq!((f(1).matured, f(1).counted), (20, 20));
+    assert_eq!((f(2).matured, f(2).counted), (20, 0));
+}
+
+#[test]
 fn a_bad_model_sets_the_flag_and_a_good_one_clears_it_with_hysteresis() {
-    // Card RMSE 0.05, factor 3: threshold 0.15, clear below 0.10, two ticks in a row.
+    // Card RMSE 0.05, factor 3: threshold 0.15, clear below 2/3 of it (0.10), two ticks in a row.
     let mut p = params(10, 20);
     p.min_counted_ticks = 5;
     let mut q = QualityMonitor::new(p, front_only(0.05)).unwrap();
@@ -255,9 +271,11 @@ fn parameters_are_validated() {
     assert_eq!(bad(|p| p.window_ticks = [30, 20]), "short_window_s");
     assert_eq!(bad(|p| p.window_ticks = [0, 20]), "short_window_s");
     assert_eq!(bad(|p| p.spread_mps = f32::NAN), "spread_sigmas");
-    assert_eq!(bad(|p| p.factor = 0.0), "factor");
-    assert_eq!(bad(|p| p.clear_factor = 4.0), "clear_factor");
+    assert_eq!(bad(|p| p.factor[0] = 0.0), "factor_front");
+    assert_eq!(bad(|p| p.factor[2] = f64::NAN), "factor_speed");
+    assert_eq!(bad(|p| p.clear_fraction = 1.5), "clear_fraction");
     assert_eq!(bad(|p| p.rmse_floor = -1.0), "rmse_floor");
     assert_eq!(bad(|p| p.min_counted_ticks = 11), "min_counted_ticks");
     assert_eq!(bad(|p| p.gammas[0] = 1.0), "gammas");
+    assert_eq!(bad(|p| p.gammas = [0.5, 0.2, 0.9]), "gammas");
 }

@@ -19,12 +19,16 @@ pub struct QualityConfig {
     pub short_window_s: f64,
     /// Length of the long sliding window, s (≥ the short one).
     pub long_window_s: f64,
-    /// A window whose RMSE exceeds `factor` × the card's held-out RMSE (at least
-    /// `rmse_floor`) sets `STATUS_PREDICTIONS_UNRELIABLE`.
-    pub factor: f64,
-    /// The flag clears once every window stays below `clear_factor` × that RMSE for
-    /// `clear_hold_s` (≤ `factor`).
-    pub clear_factor: f64,
+    /// A front-model window whose RMSE exceeds `factor_front` × the card's held-out RMSE (at
+    /// least `rmse_floor`) sets `STATUS_PREDICTIONS_UNRELIABLE`.
+    pub factor_front: f64,
+    /// The same for the rear model.
+    pub factor_rear: f64,
+    /// The same for the speed model.
+    pub factor_speed: f64,
+    /// The flag clears once every window stays below this fraction of its threshold for
+    /// `clear_hold_s`, in (0, 1].
+    pub clear_fraction: f64,
     /// Smallest reference RMSE, whatever the card says.
     pub rmse_floor: f64,
     /// A window takes part only with at least this many counted ticks.
@@ -52,8 +56,14 @@ impl Default for QualityConfig {
         Self {
             short_window_s: 10.0,
             long_window_s: 60.0,
-            factor: 3.0,
-            clear_factor: 2.0,
+            // Set from the worst nominal closed-loop windows (`gvf-tools quality --world
+            // nominal --seed 2`, docs/reliability.md) with a margin of about 1.5: under the
+            // daemon's own controller the safety GVFs' errors run to 7.7 (front) and 5.9 (rear)
+            // times their held-out RMSE under the target policy, the speed GVF's to 1.5.
+            factor_front: 12.0,
+            factor_rear: 9.0,
+            factor_speed: 3.0,
+            clear_fraction: 0.67,
             rmse_floor: 0.02,
             min_counted_ticks: 100,
             clear_hold_s: 5.0,
@@ -82,8 +92,8 @@ impl QualityConfig {
                 ticks(self.long_window_s, period_s),
             ],
             spread_mps: (self.spread_sigmas * f64::from(target_sigma_mps)) as f32,
-            factor: self.factor,
-            clear_factor: self.clear_factor,
+            factor: [self.factor_front, self.factor_rear, self.factor_speed],
+            clear_fraction: self.clear_fraction,
             rmse_floor: self.rmse_floor,
             min_counted_ticks: self.min_counted_ticks,
             clear_hold_ticks: ticks(self.clear_hold_s, period_s),
@@ -187,8 +197,8 @@ mod tests {
             (|c| c.short_window_s = 0.0, "short_window_s"),
             (|c| c.long_window_s = 5.0, "long_window_s"),
             (|c| c.long_window_s = f64::NAN, "long_window_s"),
-            (|c| c.factor = -1.0, "factor"),
-            (|c| c.clear_factor = 3.5, "clear_factor"),
+            (|c| c.factor_front = -1.0, "factor_front"),
+            (|c| c.clear_fraction = 1.5, "clear_fraction"),
             (|c| c.rmse_floor = f64::INFINITY, "rmse_floor"),
             (|c| c.min_counted_ticks = 0, "min_counted_ticks"),
             (|c| c.min_counted_ticks = 201, "min_counted_ticks"),

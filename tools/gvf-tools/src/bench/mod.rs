@@ -694,6 +694,24 @@ pub fn report(out_dir: &Path) -> Result<()> {
             );
         }
     }
+    if let Some(v) = load(out_dir, "stages") {
+        // Last, so the rows above keep their numbers.
+        let quality = v["result"]["stages"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|st| st["name"].as_str() == Some(stages::QUALITY_STAGE));
+        if let Some(st) = quality {
+            let p50_ns = f(&st["ns"], &["p50"]).unwrap_or(f64::NAN);
+            row(
+                &mut t,
+                "quality monitor per tick p50 (3 models × 3 gammas × 2 windows)".into(),
+                format!("{:.2} µs", p50_ns / 1000.0),
+                "≤ 2 µs",
+                Some(p50_ns <= 2000.0),
+            );
+        }
+    }
     let _ = writeln!(t, "\nMachine and load per part:\n");
     for (part, m) in &machines {
         let _ = writeln!(t, "- {part}: {m}");

@@ -13,6 +13,7 @@ use gvf_core::control::{
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::features::{EgoInput, FeatureBuilder, Features};
 use gvf_core::pass::PointPass;
+use gvf_core::quality::{ModelSlot, QualityInput, QualityMonitor, QualityOutput};
 use gvf_core::{CloudView, Cumulant, Perception, PerceptionPipeline, SensorKind};
 use gvf_safetyd::model::{GvfModel, InferenceEngine};
 use gvf_safetyd::Config;
@@ -30,6 +31,9 @@ use super::common::{
     daemon_config, ns_histogram, pct, pct_header, pct_line, record, write_hgrm, ModelSet, Pct,
     LIDAR_ID,
 };
+
+/// Name of the quality monitor's stage row (the report gives it its target).
+pub const QUALITY_STAGE: &str = "quality monitor (3 models x 3 gammas x 2 windows)";
 
 /// Point counts of the box-pass targets.
 pub const LIDAR_POINTS: usize = 131_072;
@@ -579,6 +583,50 @@ fn control(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
     stage(stages, "controller (rule, Alg. 3)", &hc);
     stage(stages, "supervisor (fail-safe)", &hs);
     stage(stages, "rear alert", &ha);
+    quality(config, reps, stages)
+}
+
+/// The quality monitor as the daemon runs it (three models, every horizon, both windows, all
+/// rows known): batches of 256 ticks of varying predictions, cumulants and actions, after its
+/// windows have filled.
+fn quality(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Result<()> {
+    const B: usize = 256;
+    let slot = ModelSlot {
+        present: true,
+        card_rmse: [0.05; NUM_HORIZONS],
+    };
+    let mut q = QualityMonitor::new(config.quality.params(config.period_s(), 0.1), [slot; 3])?;
+    let mut out = QualityOutput::default();
+    let mut h = ns_histogram();
+    let mut k = 0usize;
+    let next = |k: usize| {
+        let x = k as f32;
+        let p = (x * 0.013).sin() * 0.4 + 0.5;
+        QualityInput {
+            valid: true,
+            action_mps: 20.0 + (x * 0.01).sin(),
+            predictions: [[p, p * 0.9, p * 0.8]; 3],
+            cumulants: [(k % 97 > 5) as u8 as f32, 1.0, 0.5],
+        }
+    };
+    // Fill the long window first: the steady state has every sum and ring in use.
+    for _ in 0..config.quality.params(config.period_s(), 0.1).window_ticks[1] + 300 {
+        q.process(&next(k), &mut out);
+        k += 1;
+    }
+    let inputs: Vec<QualityInput> = (0..B).map(|i| next(k + i)).collect();
+    for i in 0..reps {
+        let t = Instant::now();
+        for input in &inputs {
+            q.process(black_box(input), &mut out);
+        }
+        let per = t.elapsed().as_nanos() as i64 / B as i64;
+        black_box(&out);
+        if i > 0 {
+            record(&mut h, per);
+        }
+    }
+    stage(stages, QUALITY_STAGE, &h);
     Ok(())
 }
 
@@ -595,7 +643,8 @@ fn control(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
 ///   batch-1 verdict, and a plain session with the daemon's options at batch 1 and 21) vs a native
 ///   forward pass of the same weights (`gvf_core::mlp::Mlp`, one nalgebra `gemv` per layer read
 ///   back from the ONNX file; the daemon's `native` engine runs the same code);
-/// - controller (rule, Alg. 3), supervisor and rear alert.
+/// - controller (rule, Alg. 3), supervisor and rear alert;
+/// - the quality monitor (all three models, every horizon and window).
 ///
 /// Sub-µs stages are timed in batches of calls (the clock's own cost would swamp a single call);
 /// per-call values are the batch time divided by the batch size.

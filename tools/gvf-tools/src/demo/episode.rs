@@ -1,8 +1,8 @@
-//! One demo episode: the daemon's tick loop closed loop against `gvf_sim` in-process (no
-//! network). The simulator is the loop's input source: each 20 Hz tick its clouds and ego state
-//! are encoded and decoded by the daemon's input path, the pipeline ticks at the simulation
-//! time, and the ACC command drives the simulated ego; the [`EpisodeSummary`] is collected on
-//! the way.
+//! One closed-loop episode: the daemon's tick loop against `gvf_sim` in-process (no network),
+//! for the demo and `gvf-tools quality`. The simulator is the loop's input source: each 20 Hz
+//! tick its clouds and ego state are encoded and decoded by the daemon's input path, the
+//! pipeline ticks at the simulation time, and the ACC command drives the simulated ego; the
+//! [`EpisodeSummary`] is collected on the way.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -20,8 +20,12 @@ use msg_types::{AccCommand, LcmMessage, PointCloud, RearAlert as RearAlertMsg};
 
 use super::summary::EpisodeSummary;
 
+/// Called after each tick with the world (before it steps) and the tick's outputs.
+pub type OnTick<'a> = &'a mut dyn FnMut(&World, &TickOutputs);
+
 /// The simulator as the tick loop's input: senses at the tick time, steps after the tick.
 struct SimSource<'a> {
+    on_tick: OnTick<'a>,
     config: &'a Config,
     world: World,
     decoder: InputDecoder,
@@ -69,6 +73,7 @@ impl InputSource for SimSource<'_> {
         telemetry: &mut Telemetry,
     ) -> Result<bool, DaemonError> {
         telemetry.record_latency(self.sensed_at.elapsed().as_micros() as i64);
+        (self.on_tick)(&self.world, out);
         let s = &mut self.summary;
         match out.alert.level {
             RearAlertMsg::LEVEL_CAUTION => s.caution_ticks += 1,
@@ -118,12 +123,34 @@ pub fn run_episode(
     telemetry: &mut Telemetry,
 ) -> Result<(EpisodeSummary, Models), DaemonError> {
     let spec = ScenarioSpec::named(scenario).map_err(|e| DaemonError::Runtime(e.to_string()))?;
-    let world = World::new(&spec, seed);
+    run_world(
+        config,
+        models,
+        World::new(&spec, seed),
+        (scenario, seed),
+        telemetry,
+        &mut Discard,
+        &mut |_, _| {},
+    )
+}
+
+/// Run `world` closed loop (`label`: its scenario name and seed, for the summary), publishing
+/// into `sink` and calling `on_tick` after each tick. Returns the summary and the models.
+pub fn run_world(
+    config: &Config,
+    models: Models,
+    world: World,
+    (scenario, seed): (&str, u64),
+    telemetry: &mut Telemetry,
+    sink: &mut dyn OutputSink,
+    on_tick: OnTick<'_>,
+) -> Result<(EpisodeSummary, Models), DaemonError> {
     let start_us = utime(world.time_us());
     let decoder = InputDecoder::new(config, Arc::new(InputCounters::default()));
     let mut pipeline = Pipeline::new(config, models)?;
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut source = SimSource {
+        on_tick,
         config,
         world,
         decoder,
@@ -155,6 +182,6 @@ pub fn run_episode(
         real_time: None,
         events: None,
     }
-    .run(start_us, 0, &mut source, &mut Discard, telemetry)?;
+    .run(start_us, 0, &mut source, sink, telemetry)?;
     Ok((source.summary, pipeline.into_models()))
 }

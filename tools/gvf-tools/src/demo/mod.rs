@@ -3,8 +3,8 @@
 //! and the daemon's latency table. A collision is an error (exit 1), a failure to set up the
 //! daemon (config, ONNX Runtime, models) exits 2 as `gvf-safetyd` would.
 
-mod episode;
-mod summary;
+pub mod episode;
+pub mod summary;
 
 use std::path::PathBuf;
 
