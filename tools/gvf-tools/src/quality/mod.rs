@@ -23,7 +23,7 @@ pub struct QualityArgs {
     /// Which world: `nominal`, one of the shifted ones, or `all`.
     #[arg(long, default_value = "all")]
     pub world: String,
-    /// Simulated hours of nominal traffic (120 s episodes).
+    /// Simulated hours of nominal traffic (episodes until their simulated time reaches it).
     #[arg(long, default_value_t = 5.0)]
     pub hours: f64,
     /// Episodes per shifted world.
@@ -274,15 +274,20 @@ pub fn run(args: &QualityArgs) -> Result<()> {
             .map_or("built-in".to_string(), |c| c.display().to_string())
     );
     for world in worlds {
-        let episodes = match world {
-            ShiftedWorld::Nominal => {
-                (args.hours * 3600.0 / worlds::EPISODE_S).ceil().max(1.0) as u64
-            }
-            _ => args.episodes,
-        };
         let spec = world.spec()?;
-        let mut results = Vec::new();
-        for k in 0..episodes {
+        let mut results: Vec<EpisodeResult> = Vec::new();
+        // Nominal: until the simulated time (episodes end early at a collision) reaches
+        // `--hours`; shifted worlds: `--episodes`.
+        let enough = |results: &[EpisodeResult]| match world {
+            ShiftedWorld::Nominal => {
+                results.iter().map(|r| r.duration_s).sum::<f64>() >= args.hours * 3600.0
+            }
+            _ => results.len() as u64 >= args.episodes,
+        };
+        for k in 0.. {
+            if enough(&results) {
+                break;
+            }
             let seed = episode_seed(args.seed, EVAL_STREAM, k);
             let (r, m) = run_one(
                 cfg,

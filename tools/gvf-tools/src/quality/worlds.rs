@@ -4,8 +4,6 @@
 use anyhow::Result;
 use gvf_sim::ScenarioSpec;
 
-/// Length of a `random` episode, s (the scenario's default).
-pub const EPISODE_S: f64 = 120.0;
 /// When the hard-braking lead first brakes, s.
 const HARD_BRAKE_AT_S: f64 = 20.0;
 
