@@ -989,6 +989,7 @@ fn replay_stopped_by_signals_leaves_whole_events() {
             .collect();
         assert!(left.is_empty(), "{name}: partial file left: {left:?}");
         let mut r = LogReader::open(&out).unwrap();
+        // Per-tick outputs (three per tick) and the once-a-second gvf_quality_t.
         let mut n = 0usize;
         for ev in r.by_ref() {
             let ev = ev.unwrap();
@@ -996,6 +997,10 @@ fn replay_stopped_by_signals_leaves_whole_events() {
                 "ACC_COMMAND" => drop(AccCommand::decode(&ev.data).expect("whole ACC_COMMAND")),
                 "SAFETY_STATE" => drop(SafetyState::decode(&ev.data).expect("whole SAFETY_STATE")),
                 "REAR_ALERT" => drop(RearAlert::decode(&ev.data).expect("whole REAR_ALERT")),
+                "GVF_QUALITY" => {
+                    drop(msg_types::GvfQuality::decode(&ev.data).expect("whole GVF_QUALITY"));
+                    continue;
+                }
                 other => panic!("unexpected channel {other} in the replay output"),
             }
             n += 1;

@@ -645,7 +645,8 @@ fn a_wrong_model_sets_the_unreliable_bit_and_the_fallback_commands() {
     );
     assert!(outs[first - 1].acc.mode != AccCommand::MODE_FALLBACK);
     // The last gvf_quality_t (tick 180, before the flag): 18 rows (3 models × 3 gammas × 2
-    // windows); the front rows carry the card's RMSE and the threshold 3 × 0.05.
+    // windows); the front rows carry the card's RMSE and the threshold, `factor_front` (12) ×
+    // 0.05.
     let q = GvfQuality::decode(
         &rig.sink
             .messages
@@ -666,7 +667,7 @@ fn a_wrong_model_sets_the_unreliable_bit_and_the_fallback_commands() {
     assert_eq!(q.return_ticks[0], 90);
     assert_eq!((q.matured_ticks[0], q.counted_ticks[0]), (91, 91));
     assert!(q.rmse[0] > 0.9, "{q:?}");
-    assert!((q.card_rmse[0] - 0.05).abs() < 1e-6 && (q.threshold_rmse[0] - 0.15).abs() < 1e-6);
+    assert!((q.card_rmse[0] - 0.05).abs() < 1e-6 && (q.threshold_rmse[0] - 0.6).abs() < 1e-6);
     assert_eq!(
         q.over_threshold[0], 0,
         "91 counted ticks are not enough yet"
