@@ -9,6 +9,7 @@ mod data_dir;
 mod error;
 mod load;
 mod models;
+mod quality;
 mod record;
 mod sensors;
 mod telemetry;
@@ -27,6 +28,7 @@ pub use data_dir::{data_dir, project_root, DataDir, DataDirSource, DATA_DIR_ENV}
 pub use error::ConfigError;
 pub use load::{load, print_config, resolved_defaults};
 pub use models::ModelsConfig;
+pub use quality::QualityConfig;
 pub use record::RecordConfig;
 pub use sensors::{default_sensors, SensorConfig, MAX_SENSOR_ID_BYTES};
 pub use telemetry::TelemetryConfig;
@@ -55,6 +57,8 @@ pub struct Config {
     pub rear_alert: RearAlertConfig,
     /// Fail-safe supervisor.
     pub fail_safe: FailSafeConfig,
+    /// The online prediction-quality monitor and its fallback controller.
+    pub quality: QualityConfig,
     /// Histograms and `monitor_stats_t`.
     pub telemetry: TelemetryConfig,
     /// The writer of a live run's record (`run --record`).
@@ -73,6 +77,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             rear_alert: RearAlertConfig::default(),
             fail_safe: FailSafeConfig::default(),
+            quality: QualityConfig::default(),
             telemetry: TelemetryConfig::default(),
             record: RecordConfig::default(),
         }
@@ -177,6 +182,8 @@ impl Config {
         self.controller.validate(self.period_s())?;
         self.rear_alert.validate()?;
         self.fail_safe.validate()?;
+        self.quality
+            .validate(self.period_s(), self.rss, self.controller.v_target_mps)?;
         self.telemetry.validate()?;
         self.record.validate()
     }
