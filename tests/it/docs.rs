@@ -94,6 +94,31 @@ const CHECKS: &[(&str, Check)] = &[
         "scripts/bench.sh --quick",
         Check::ByHand("builds a second release tree and installs rt-tests"),
     ),
+    (
+        "cargo build --release -p gvf-tools -p gvf_safetyd --bins",
+        Check::CargoPackages,
+    ),
+    (
+        "gvf-tools sim --scenario stop-and-go --seed 1 --duration 65 --out target-bench/bench-logs/radar.lcmlog",
+        Check::Args,
+    ),
+    (
+        "gvf-tools sim --scenario stop-and-go --seed 1 --duration 65 --lidar 128x2404 --out target-bench/bench-logs/lidar.lcmlog",
+        Check::Args,
+    ),
+    (
+        "gvf-tools bench stages --quick --out-dir docs/bench/batch",
+        Check::Args,
+    ),
+    (
+        "gvf-tools bench alloc --quick --out-dir docs/bench/batch",
+        Check::Args,
+    ),
+    (
+        "gvf-tools bench report --out-dir docs/bench/batch",
+        Check::Args,
+    ),
+    ("cargo bench -p gvf_core --bench quality", Check::CargoPackages),
     // models/README.md
     (
         "gvf-tools train --cumulant front --out models/front_safety.onnx --steps 300000 --seed 1 --hidden 64,64 --batch 256 --replay 300000 --lr 0.0005 --target-tau 0.005 --sigma 0.5 --target-sigma 0.1 --reset-prob 0.01 --max-action 35 --validation-episodes 12 --eval-every 20000",
