@@ -1,7 +1,8 @@
-//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline (alone, and
-//! followed by a sweeping controller), counted by a `malloc` interposer (Rust and ONNX Runtime
-//! alike) and by a counting `#[global_allocator]` (Rust only), as `docs/BENCHMARKS.md` describes. It is its own binary so that no other command runs on
-//! the interposed allocator; `gvf-tools bench alloc` starts it and reads its JSON line.
+//! `gvf-bench-alloc`: heap allocations per steady-state tick of the daemon's pipeline (with the
+//! live loop's event log after each tick; alone, and followed by a sweeping controller), counted
+//! by a `malloc` interposer (Rust and ONNX Runtime alike) and by a counting `#[global_allocator]`
+//! (Rust only), as `docs/BENCHMARKS.md` describes. It is its own binary so that no other command
+//! runs on the interposed allocator; `gvf-tools bench alloc` starts it and reads its JSON line.
 
 #[allow(dead_code)]
 mod common;
@@ -24,6 +25,7 @@ use gvf_safetyd::input::{InputCounters, InputDecoder};
 use gvf_safetyd::model::{GvfModel, InferenceEngine};
 use gvf_safetyd::output::Telemetry;
 use gvf_safetyd::output::{OutputSink, RecordingSink};
+use gvf_safetyd::run::EventLog;
 use gvf_safetyd::stages::{Models, Pipeline, TickContext};
 use msg_types::log::{LogEvent, LogReader};
 use serde::Serialize;
@@ -328,7 +330,11 @@ fn run_case(
     let mut config = common::daemon_config(models, 20.0, lidar);
     config.models.engine = engine;
     let mut pipeline = Pipeline::new(&config, Models::load(env, &config)?)?;
-    let decoder = InputDecoder::new(&config, std::sync::Arc::new(InputCounters::default()));
+    let counters = std::sync::Arc::new(InputCounters::default());
+    let decoder = InputDecoder::new(&config, counters.clone());
+    // The live loop's event log runs after every tick; a tick without a state change must not
+    // allocate (no subscriber is installed here, so a line that is due costs no formatting).
+    let mut events = EventLog::new(&config, true);
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let mut telemetry = Telemetry::new();
     let mut reader = LogReader::open(log).with_context(|| format!("open {}", log.display()))?;
@@ -361,6 +367,7 @@ fn run_case(
         };
         let (swept, [a, f, b, ra]) = count(|| {
             pipeline.tick(&ctx, &mut *sink, None, &mut telemetry);
+            events.after_tick(now_us, &pipeline, &counters);
             sweep
                 .as_deref_mut()
                 .map_or(Ok(()), |s| s.step(&pipeline, now_us))
