@@ -314,9 +314,17 @@ fn a_record_cut_at_any_byte_reads_and_replays_up_to_its_last_whole_event() {
                 starts[cloud + 1] - 1,
                 bytes.len() as u64 - 1,
             ];
+            // Random cuts keep at least one output and one input (a record cut before its first
+            // input has nothing to replay and is refused; the daemon may publish its start-up
+            // tick before the first input arrives).
+            let first_input = events
+                .iter()
+                .position(|e| e.channel == "SENSOR_POINTS" || e.channel == "EGO_STATE")
+                .expect("an input in the record");
+            let from = starts[first_cmd.max(first_input) + 1];
             let mut rng = StdRng::seed_from_u64(7);
             for _ in 0..6 {
-                cuts.push(rng.random_range(starts[first_cmd + 1]..bytes.len() as u64));
+                cuts.push(rng.random_range(from..bytes.len() as u64));
             }
             let peer = PythonPeer::new();
             let players = lcm_tool_variants("lcm-logplayer");
