@@ -12,17 +12,25 @@
 //! C docs agree) and a comment at the end of its line become its doc comment; a member or
 //! const without one gets a generated sentence naming it and its LCM type, so every
 //! generated public item is documented. Anything else is a build error naming the file and
-//! line. Also generates the test-only types of `msg_types/lcm_test/*.lcm` into
+//! line. Each type's JSON Schema and a by-fingerprint decoder to JSON join the registry
+//! (`JSON_SCHEMAS`, `decode_json_into`). Also generates the test-only types of `msg_types/lcm_test/*.lcm` into
 //! `$OUT_DIR/generated_test.rs` (`msg_types::test_types`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+// The crate's JSON writer (no dependencies), for the JSON Schemas written here.
+#[allow(dead_code)]
+#[path = "src/json.rs"]
+mod json;
+
 fn main() {
     let manifest_dir =
         PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("CARGO_MANIFEST_DIR"));
     self_check();
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-changed=src/json.rs");
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
     // The bus contract.
     let structs = parse_dir(&manifest_dir, "lcm");
@@ -662,7 +670,83 @@ fn generate(structs: &[Struct], sub: &str, registry: bool) -> String {
         );
     }
     let _ = writeln!(o, "];");
+    let _ = writeln!(o);
+    gen_dynamic(&mut o, structs);
     o
+}
+
+/// The registry's by-fingerprint side: each type's JSON schema and a decoder to JSON that
+/// picks the type by the fingerprint at the start of the bytes (for tools that read whatever
+/// a log holds).
+fn gen_dynamic(o: &mut String, structs: &[Struct]) {
+    let _ = writeln!(
+        o,
+        "/// Every generated type: (LCM type name, JSON Schema of its [`LcmMessage::write_json`](crate::LcmMessage::write_json) output)."
+    );
+    let _ = writeln!(o, "pub const JSON_SCHEMAS: &[(&str, &str)] = &[");
+    for s in structs {
+        let full = format!("{}.{}", s.package, s.name);
+        let _ = writeln!(o, "    ({full:?}, {:?}),", json_schema(s, &full));
+    }
+    let _ = writeln!(o, "];");
+    let _ = writeln!(o);
+    let _ = writeln!(
+        o,
+        "/// Decodes `buf` as the generated type its fingerprint names and appends the message's JSON to `out`; the type name, or `None` when the fingerprint is none of these types'. On a decode error `out` is unchanged."
+    );
+    let _ = writeln!(
+        o,
+        "pub fn decode_json_into(buf: &[u8], out: &mut String) -> Option<Result<&'static str, crate::DecodeError>> {{"
+    );
+    let _ = writeln!(o, "    use crate::LcmMessage as _;");
+    let _ = writeln!(o, "    match crate::peek_fingerprint(buf)? {{");
+    for s in structs {
+        let r = camel(&s.name);
+        let fp = wire_fingerprint(base_hash(s));
+        let _ = writeln!(
+            o,
+            "        0x{fp:016x} => Some({r}::decode(buf).map(|m| {{ m.write_json(out); {r}::TYPE_NAME }})),"
+        );
+    }
+    let _ = writeln!(o, "        _ => None,");
+    let _ = writeln!(o, "    }}");
+    let _ = writeln!(o, "}}");
+}
+
+/// A JSON string literal of `s` (the crate's own JSON string writer).
+fn json_str(s: &str) -> String {
+    let mut out = String::new();
+    json::string(&mut out, s);
+    out
+}
+
+/// The JSON Schema of a type's `write_json` output: integers as integers, floats as numbers
+/// or the strings `"NaN"`, `"Infinity"`, `"-Infinity"`, arrays of their element type, each
+/// member described by its doc.
+fn json_schema(s: &Struct, full: &str) -> String {
+    let mut props = Vec::new();
+    for m in &s.members {
+        let elem = match m.ty.as_str() {
+            "float" | "double" => r#"{"type":["number","string"]}"#,
+            "string" => r#"{"type":"string"}"#,
+            "boolean" => r#"{"type":"boolean"}"#,
+            _ => r#"{"type":"integer"}"#,
+        };
+        let desc = json_str(&member_doc(s, full, m).join(" ").trim().replace("  ", " "));
+        let body = match &m.dim {
+            None => format!("{},\"description\":{desc}}}", &elem[..elem.len() - 1]),
+            Some(_) => format!(r#"{{"type":"array","items":{elem},"description":{desc}}}"#),
+        };
+        props.push(format!("{}:{body}", json_str(&m.name)));
+    }
+    let required: Vec<String> = s.members.iter().map(|m| json_str(&m.name)).collect();
+    format!(
+        r#"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":{},"description":{},"type":"object","properties":{{{}}},"required":[{}]}}"#,
+        json_str(full),
+        json_str(&s.doc.join(" ")),
+        props.join(","),
+        required.join(",")
+    )
 }
 
 fn gen_struct(o: &mut String, s: &Struct) {

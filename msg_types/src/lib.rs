@@ -11,7 +11,8 @@
 //!   in the `.lcm` files; variable arrays are `Vec`s whose length member (e.g.
 //!   `num_points`) is a separate field that goes on the wire as given. LCM consts are
 //!   associated consts (`PointCloud::KIND_RADAR`, `SafetyState::STATUS_FAIL_SAFE`).
-//!   [`ALL_TYPES`] lists (type name, fingerprint).
+//!   [`ALL_TYPES`] lists (type name, fingerprint), [`JSON_SCHEMAS`] (type name, JSON Schema
+//!   of its `to_json`); [`decode_json_into`] decodes whatever type a fingerprint names.
 //! - [`LcmMessage`]: `encode`, `encode_into`, `encoded_len`, `decode`, `decode_into`
 //!   (allocation-free once capacities suffice), `to_json`; errors are [`DecodeError`] with
 //!   [`DecodeError::kind`] for counting; [`peek_fingerprint`] for dispatch on raw bytes.

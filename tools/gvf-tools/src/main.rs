@@ -1,11 +1,12 @@
 //! gvf-tools: the project's command line. A thin dispatcher: each command lives in its own
-//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`).
+//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`, `inspect.rs`).
 
 mod bench;
 mod demo;
 mod eval;
 mod exit;
 mod experiments;
+mod inspect;
 mod sim;
 mod train;
 
@@ -28,6 +29,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluate the GVFs against realised returns on held-out scenarios; tables and plots.
     EvalPredictions(eval::EvalArgs),
+    /// Summarise an LCM event log per channel, or dump a channel's messages as JSON lines.
+    Inspect(inspect::InspectArgs),
 }
 
 fn main() {
@@ -45,6 +48,7 @@ fn main() {
         Command::Bench(a) => bench::run(&a),
         Command::Train(a) => train::run(&a),
         Command::EvalPredictions(a) => eval::run(&a),
+        Command::Inspect(a) => inspect::run(&a),
     };
     if let Err(e) = result {
         eprintln!("gvf-tools: error: {e:#}");
