@@ -4,6 +4,7 @@
 
 mod daemon;
 mod experiments;
+mod foxglove;
 mod install;
 mod interop;
 mod models;

@@ -1,12 +1,15 @@
 //! gvf-tools: the project's command line. A thin dispatcher: each command lives in its own
-//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`, `inspect.rs`).
+//! module (`demo/`, `sim/`, `train.rs`, `eval/`, `experiments/`, `bench/`, `inspect.rs`, `export.rs`, `plot_replay.rs`; `plot.rs` the shared figure panels).
 
 mod bench;
 mod demo;
 mod eval;
 mod exit;
 mod experiments;
+mod export;
 mod inspect;
+mod plot;
+mod plot_replay;
 mod sim;
 mod train;
 
@@ -31,6 +34,11 @@ enum Command {
     EvalPredictions(eval::EvalArgs),
     /// Summarise an LCM event log per channel, or dump a channel's messages as JSON lines.
     Inspect(inspect::InspectArgs),
+    /// Convert LCM logs into one MCAP file for Foxglove (point clouds, safety boxes, frames,
+    /// every message as JSON).
+    ExportMcap(export::ExportArgs),
+    /// A time-series figure of one run of the daemon from its output log (PNG or SVG).
+    PlotReplay(plot_replay::PlotReplayArgs),
 }
 
 fn main() {
@@ -49,6 +57,8 @@ fn main() {
         Command::Train(a) => train::run(&a),
         Command::EvalPredictions(a) => eval::run(&a),
         Command::Inspect(a) => inspect::run(&a),
+        Command::ExportMcap(a) => export::run(&a),
+        Command::PlotReplay(a) => plot_replay::run(&a),
     };
     if let Err(e) = result {
         eprintln!("gvf-tools: error: {e:#}");

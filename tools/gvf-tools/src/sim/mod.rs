@@ -56,6 +56,17 @@ pub struct SimArgs {
     pub plot: Option<PathBuf>,
 }
 
+/// The plot's title: the scenario, the seed and what drove the ego (in closed loop the
+/// daemon's ACC_COMMAND, not `--driver`).
+fn plot_title(args: &SimArgs) -> String {
+    let driver = if args.closed_loop {
+        "closed loop: ACC_COMMAND drove".to_string()
+    } else {
+        format!("driver {}", args.driver)
+    };
+    format!("{} (seed {}, {driver})", args.scenario, args.seed)
+}
+
 fn spec_from(args: &SimArgs) -> Result<ScenarioSpec> {
     let mut spec = ScenarioSpec::named(&args.scenario)
         .map_err(|e| crate::exit::Usage(format!("--scenario {}: {e}", args.scenario)))?;
@@ -144,12 +155,33 @@ pub fn run(args: &SimArgs) -> Result<()> {
         }
     }
     if let Some(path) = &args.plot {
-        let title = format!(
-            "{} (seed {}, driver {})",
-            args.scenario, args.seed, args.driver
-        );
-        plot_run(path, &title, &samples)?;
+        plot_run(path, &plot_title(args), &samples)?;
         println!("plot -> {}", path.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: SimArgs,
+    }
+
+    #[test]
+    fn the_plot_title_names_what_drove_the_ego() {
+        let open = Cli::parse_from(["sim", "--scenario", "emergency-stop", "--driver", "acc-ca"]);
+        assert_eq!(
+            plot_title(&open.sim),
+            "emergency-stop (seed 0, driver acc-ca)"
+        );
+        let closed = Cli::parse_from(["sim", "--scenario", "emergency-stop", "--closed-loop"]);
+        let title = plot_title(&closed.sim);
+        assert!(title.contains("ACC_COMMAND"), "{title}");
+        assert!(!title.contains("idm"), "{title}");
+    }
 }
