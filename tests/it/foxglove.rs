@@ -279,6 +279,15 @@ fn export_mcap_keeps_what_is_valid_and_never_overwrites_an_input() {
         .sum();
     assert_eq!(total, n - 1);
 
+    // The conversion needs no model files: a data directory without them does not matter.
+    let mut c = Command::new(workspace_bin("gvf-tools"));
+    c.args(["export-mcap", "--out"])
+        .arg(dir.join("no-models.mcap"))
+        .arg(&log)
+        .env("GVF_SAFETY_DATA_DIR", dir.path());
+    let r = run_with_timeout(c, Duration::from_secs(120));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+
     // Only a foreign file: exit 2, nothing written.
     let none = dir.join("none.mcap");
     let r = tools(&["export-mcap", "--out"], &[&none, &foreign]);

@@ -29,7 +29,7 @@ pub struct ExportArgs {
     #[arg(long, value_name = "OUT.mcap")]
     pub out: PathBuf,
     /// The daemon config whose sensors, geometry and boxes the export uses (default: the
-    /// built-in one, as `gvf-safetyd run` without `--config`).
+    /// built-in one, as `gvf-safetyd run` without `--config`; its model files need not exist).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
@@ -60,6 +60,21 @@ pub fn rig(config: &gvf_safetyd::Config) -> Rig {
         geometry: config.perception.geometry,
         zones: config.perception.zones,
     }
+}
+
+/// The daemon config at `path` for what it says about the vehicle (sensors, geometry, boxes,
+/// thresholds), parsed like the daemon's (unknown keys are errors) but without looking for
+/// the model files, which a conversion does not need; `None`: the built-in defaults.
+pub fn vehicle_config(path: Option<&Path>) -> Result<gvf_safetyd::Config> {
+    let Some(p) = path else {
+        return Ok(gvf_safetyd::Config::default());
+    };
+    let text =
+        std::fs::read_to_string(p).map_err(|source| gvf_safetyd::config::ConfigError::Read {
+            file: p.to_path_buf(),
+            source,
+        })?;
+    Ok(gvf_safetyd::Config::from_toml(&text, p)?)
 }
 
 /// One input: its reader and the event it holds next.
@@ -107,7 +122,7 @@ pub fn export(inputs: &[PathBuf], out: &Path, config: Option<&Path>) -> Result<E
     for i in inputs {
         refuse_same_file(i, out)?;
     }
-    let config = gvf_safetyd::config::load(config)?;
+    let config = vehicle_config(config)?;
     let read = Rc::new(Cell::new(0u64));
     let mut total = 0u64;
     let mut ins = Vec::new();

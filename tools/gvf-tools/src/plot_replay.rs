@@ -190,7 +190,7 @@ fn predictions<'a>(
 
 /// Runs `gvf-tools plot-replay`.
 pub fn run(args: &PlotReplayArgs) -> Result<()> {
-    let config = gvf_safetyd::config::load(args.config.as_deref())?;
+    let config = crate::export::vehicle_config(args.config.as_deref())?;
     let (samples, gammas) = samples(&args.logs)?;
     if samples.is_empty() {
         usage!("no ACC_COMMAND, SAFETY_STATE or REAR_ALERT in the logs: nothing to plot (give the daemon's output log)");
