@@ -60,6 +60,19 @@ const CHECKS: &[(&str, Check)] = &[
         Check::ByHand("needs root and systemd"),
     ),
     ("journalctl -u gvf-safetyd -f", Check::ByHand("needs systemd")),
+    (
+        "gvf-tools sim --scenario emergency-stop --seed 1 --out in.lcmlog",
+        Check::Run,
+    ),
+    ("gvf-safetyd replay --in in.lcmlog --out out.lcmlog", Check::Run),
+    (
+        "gvf-tools plot-replay in.lcmlog out.lcmlog --out run.png",
+        Check::Run,
+    ),
+    (
+        "gvf-tools export-mcap in.lcmlog out.lcmlog --out run.mcap",
+        Check::Run,
+    ),
     // docs/simulator.md
     (
         "gvf-tools sim --scenario follow-and-stop --seed 1 --out /tmp/fas.lcmlog --plot docs/img/sim-follow-and-stop.png",
@@ -119,6 +132,26 @@ const CHECKS: &[(&str, Check)] = &[
         Check::Args,
     ),
     ("cargo bench -p gvf_core --bench quality", Check::CargoPackages),
+    (
+        "gvf-tools sim --scenario stop-and-go --seed 1 --duration 65 --out radar.lcmlog",
+        Check::Run,
+    ),
+    (
+        "gvf-safetyd replay --in radar.lcmlog --out radar-out.lcmlog",
+        Check::Run,
+    ),
+    (
+        "gvf-tools export-mcap radar.lcmlog radar-out.lcmlog --out radar.mcap",
+        Check::Run,
+    ),
+    (
+        "gvf-tools sim --scenario stop-and-go --seed 1 --duration 10 --lidar 128x2404 --out lidar.lcmlog",
+        Check::Args,
+    ),
+    (
+        "gvf-tools export-mcap lidar.lcmlog --config config/examples/lidar-roof.toml --out lidar.mcap",
+        Check::Args,
+    ),
     // models/README.md
     (
         "gvf-tools train --cumulant front --out models/front_safety.onnx --steps 300000 --seed 1 --hidden 64,64 --batch 256 --replay 300000 --lr 0.0005 --target-tau 0.005 --sigma 0.5 --target-sigma 0.1 --reset-prob 0.01 --max-action 35 --validation-episodes 12 --eval-every 20000",

@@ -5,6 +5,7 @@
 mod daemon;
 mod docs;
 mod experiments;
+mod foxglove;
 mod install;
 mod interop;
 mod models;
