@@ -132,8 +132,9 @@ pub struct RearAlertInput {
     pub rear_range_m: f32,
     /// Rear vehicle speed minus ego speed, m/s, positive = closing.
     pub closing_speed_mps: f32,
-    /// Ego speed, m/s (0 when not known).
-    pub ego_speed_mps: f32,
+    /// Rear vehicle speed, m/s (the perception's ego speed plus closing speed, ≥ 0; 0 without
+    /// a track).
+    pub rear_vehicle_speed_mps: f32,
 }
 
 /// One tick's output.
@@ -212,9 +213,8 @@ impl RearAlert {
             return AlertLevel::Danger;
         }
         let tracked = input.rear_range_m >= 0.0;
-        let rear_speed_mps = input.ego_speed_mps + closing;
         // A car at speed behind would hit if the ego braked.
-        let exposed = tracked && rear_speed_mps > self.params.min_rear_speed_mps;
+        let exposed = tracked && input.rear_vehicle_speed_mps > self.params.min_rear_speed_mps;
         // A falling prediction counts unless the rear vehicle is seen falling back: the ego
         // pulling away from a car crawling behind it is no threat.
         let receding = tracked && closing < -self.params.min_closing_mps;
@@ -345,7 +345,7 @@ mod tests {
                 rear_prediction: p,
                 rear_range_m,
                 closing_speed_mps: closing_mps,
-                ego_speed_mps,
+                rear_vehicle_speed_mps: (ego_speed_mps + closing_mps).max(0.0),
             },
             &mut out,
         );

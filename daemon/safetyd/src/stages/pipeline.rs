@@ -506,11 +506,7 @@ impl Pipeline {
             },
             rear_range_m: p.rear_range_m.unwrap_or(-1.0),
             closing_speed_mps: p.rear_closing_speed_mps,
-            ego_speed_mps: self
-                .latch_out
-                .ego
-                .as_ref()
-                .map_or(0.0, |l| l.ego.speed_mps as f32),
+            rear_vehicle_speed_mps: p.rear_vehicle_speed_mps,
         };
         self.alert.process(now_us, &input, &mut self.alert_out);
     }

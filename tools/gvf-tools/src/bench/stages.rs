@@ -597,7 +597,7 @@ fn control(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
                 rear_prediction: p,
                 rear_range_m: 10.0 + k as f32 * 0.01,
                 closing_speed_mps: 2.0,
-                ego_speed_mps: 20.0,
+                rear_vehicle_speed_mps: 22.0,
             };
             alert.process(base + k * period, black_box(&input), &mut ao);
         }

@@ -148,7 +148,7 @@ pub fn run_episode(
                 rear_prediction: rear[0][alert_h] as f32,
                 rear_range_m: perc.rear_range_m.unwrap_or(-1.0),
                 closing_speed_mps: perc.rear_closing_speed_mps,
-                ego_speed_mps: ego.speed_mps as f32,
+                rear_vehicle_speed_mps: perc.rear_vehicle_speed_mps,
             };
             for ((a, o), level) in alerts.iter_mut().zip(&mut alert_out).zip(&mut rear_level) {
                 a.process(now_us, &input, o);
