@@ -150,18 +150,26 @@ pub fn summarise(
     if !m.min_gap_m.is_finite() {
         m.min_gap_m = f64::NAN;
     }
-    for rule in 0..RULES {
-        rear_events(samples, dt_s, rule, &mut m.rear[rule]);
+    let in_zone: Vec<bool> = samples.iter().map(rear_in_zone).collect();
+    let threat: Vec<bool> = samples.iter().map(rear_threat).collect();
+    for (rule, r) in m.rear.iter_mut().enumerate() {
+        rear_events(samples, &in_zone, &threat, dt_s, rule, r);
     }
     m
 }
 
-/// Rear threats and rear-zone entries with the lead time of the alert (of rule `rule`) that
-/// covered them, and alert onsets with no intrusion in the next 5 s (false warnings).
-fn rear_events(samples: &[TickSample], dt_s: f64, rule: usize, m: &mut RearMetrics) {
+/// Rear threats and rear-zone entries (per tick, `threat` and `in_zone`) with the lead time of
+/// the alert (of rule `rule`) that covered them, and alert onsets with no intrusion in the next
+/// 5 s (false warnings).
+fn rear_events(
+    samples: &[TickSample],
+    in_zone: &[bool],
+    threat: &[bool],
+    dt_s: f64,
+    rule: usize,
+    m: &mut RearMetrics,
+) {
     let fw_ticks = (FALSE_WARNING_WINDOW_S / dt_s).round() as usize;
-    let in_zone: Vec<bool> = samples.iter().map(rear_in_zone).collect();
-    let threat: Vec<bool> = samples.iter().map(rear_threat).collect();
     let alert: Vec<bool> = samples.iter().map(|s| s.rear_level[rule] >= 1).collect();
     for i in 0..samples.len() {
         if alert[i] && (i == 0 || !alert[i - 1]) {
@@ -172,8 +180,8 @@ fn rear_events(samples: &[TickSample], dt_s: f64, rule: usize, m: &mut RearMetri
             }
         }
     }
-    m.threat_lead_times_s = lead_times(&threat, &alert, dt_s);
-    m.zone_lead_times_s = lead_times(&in_zone, &alert, dt_s);
+    m.threat_lead_times_s = lead_times(threat, &alert, dt_s);
+    m.zone_lead_times_s = lead_times(in_zone, &alert, dt_s);
 }
 
 /// For each onset of `event` after ≥ 1 s without it: how long the alert had been on (≥ 0), or

@@ -10,10 +10,10 @@ use anyhow::Result;
 
 use super::cases::{CaseGroup, GRID_SPEEDS_KMH};
 use super::controllers::ControllerKind;
-use super::metrics::{RearMetrics, THREAT_CLOSING_MPS};
+use super::metrics::{RearMetrics, RULES, THREAT_CLOSING_MPS};
 
 /// Names of the rear-alert rules, in the order of `metrics::RULES`.
-const RULE_NAMES: [&str; 2] = ["threat", "prediction"];
+const RULE_NAMES: [&str; RULES] = ["threat", "prediction"];
 use super::record::EpisodeRecord;
 
 /// What the run was.
