@@ -2,16 +2,17 @@
 //! export-mcap` read back by an independent reader (the PyPI `mcap` package with
 //! google.protobuf, `tests/peer/mcap_reader.py`): every channel has a schema, message counts
 //! equal the LCM logs', point clouds have their points in the vehicle frame, the boxes the
-//! safety state's lengths; bad inputs export what is valid.
+//! safety state's lengths; bad inputs export what is valid. The daemon's live view against
+//! an independent Foxglove WebSocket client.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use gvf_tests::{
-    peer_script, record_sim_log, run_with_timeout, venv_python, workspace_bin, workspace_root,
-    Output, TempDir,
+    in_netns, netns_command, peer_script, poll_until, record_sim_log, run_with_timeout,
+    venv_python, workspace_bin, workspace_root, ChildGuard, Output, TempDir,
 };
 use msg_types::log::{LogEvent, LogReader};
 use msg_types::{LcmMessage, PointCloud, SafetyState};
@@ -343,4 +344,117 @@ fn plot_replay_draws_a_replay_and_refuses_a_log_without_outputs() {
     let r = tools(&["plot-replay", "--out"], &[&dir.join("no.png"), &input]);
     assert_eq!(r.status.code(), Some(2));
     assert!(!dir.join("no.png").exists());
+}
+
+/// The live view end to end, inside a private network namespace: the daemon runs live on
+/// udpm with `--foxglove` (its default address, loopback), the simulator drives it closed
+/// loop, and an independent client (PyPI `websockets` + `protobuf`,
+/// `tests/peer/foxglove_client.py`) subscribes to every advertised channel and decodes what
+/// it receives while the daemon ticks.
+#[test]
+fn the_live_view_serves_every_channel_to_a_foxglove_client_while_the_daemon_ticks() {
+    let _g = gvf_tests::heavy();
+    in_netns(
+        module_path!(),
+        "the_live_view_serves_every_channel_to_a_foxglove_client_while_the_daemon_ticks",
+        || {
+            let mut dcmd = netns_command(workspace_bin("gvf-safetyd"));
+            dcmd.args(["run", "--foxglove"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped());
+            let mut d = ChildGuard::spawn(dcmd);
+            let d_out = d.take_stdout_reader().unwrap();
+            let d_err = d.take_stderr_reader().unwrap();
+            let listening = poll_until(Duration::from_secs(30), Duration::from_millis(50), || {
+                std::net::TcpStream::connect("127.0.0.1:8765").is_ok()
+            });
+            assert!(listening, "the live view never listened on 127.0.0.1:8765");
+
+            let topics = [
+                "SENSOR_POINTS/radar_front",
+                "SENSOR_POINTS/radar_rear",
+                "EGO_STATE",
+                "ACC_COMMAND",
+                "SAFETY_STATE",
+                "REAR_ALERT",
+                "SAFETY_MONITOR_STATS",
+                "GVF_QUALITY",
+                "/safety_boxes",
+                "/ego",
+                "/tf",
+            ];
+            let mut ccmd = Command::new(venv_python());
+            ccmd.arg(peer_script("foxglove_client.py"))
+                .args(["ws://127.0.0.1:8765", "60"])
+                .args(topics)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped());
+            let mut client = ChildGuard::spawn(ccmd);
+            let c_out = client.take_stdout_reader().unwrap();
+            let c_err = client.take_stderr_reader().unwrap();
+
+            let mut scmd = Command::new(workspace_bin("gvf-tools"));
+            scmd.args([
+                "sim",
+                "--scenario",
+                "emergency-stop",
+                "--seed",
+                "3",
+                "--duration",
+                "8",
+                "--closed-loop",
+                "--lockstep",
+            ]);
+            let sim = run_with_timeout(scmd, Duration::from_secs(200));
+            assert!(
+                sim.status.success(),
+                "sim: {}",
+                String::from_utf8_lossy(&sim.stderr)
+            );
+            let status = client
+                .wait_timeout(Duration::from_secs(90))
+                .expect("the client ends");
+            let out = String::from_utf8(c_out.join().unwrap()).unwrap();
+            let err = String::from_utf8_lossy(&c_err.join().unwrap()).to_string();
+            assert!(status.success(), "client: {out}\n{err}");
+            let v: Value =
+                serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+            assert_eq!(v["server"], "gvf-safetyd", "{out}");
+            for t in topics {
+                assert!(
+                    v["topics"][t]["count"].as_u64().unwrap_or(0) >= 3,
+                    "{t}: {out}"
+                );
+            }
+            let cloud = &v["topics"]["SENSOR_POINTS/radar_front"];
+            assert_eq!(cloud["schema"], "foxglove.PointCloud", "{out}");
+            assert_eq!(
+                cloud["last"]["frame_id"],
+                gvf_foxglove::VEHICLE_FRAME,
+                "{out}"
+            );
+            assert_eq!(
+                v["topics"]["/safety_boxes"]["schema"],
+                "foxglove.SceneUpdate"
+            );
+            assert!(v["boxes_compared"].as_u64().unwrap() >= 1, "{out}");
+            let stats = &v["topics"]["SAFETY_MONITOR_STATS"]["last"]["json"];
+            assert_eq!(stats["foxglove_queue_dropped"], 0, "{out}");
+            assert_eq!(stats["foxglove_client_dropped"], 0, "{out}");
+
+            d.signal(libc::SIGTERM);
+            let st = d
+                .wait_timeout(Duration::from_secs(5))
+                .expect("daemon stops");
+            let stdout = String::from_utf8(d_out.join().unwrap()).unwrap();
+            let stderr = String::from_utf8_lossy(&d_err.join().unwrap()).to_string();
+            assert!(st.success(), "{stderr}");
+            // The probes of the port above hung up before their handshake: refused.
+            assert!(stdout.contains("foxglove: 1 clients served, "), "{stdout}");
+            assert!(
+                stdout.contains(", 0 dropped by the queue, 0 dropped for slow clients"),
+                "{stdout}"
+            );
+        },
+    );
 }

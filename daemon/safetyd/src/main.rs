@@ -2,13 +2,14 @@
 //! `gvf_safetyd::error` documents them: 0 done, 2 the run could not start, 3 an I/O failure
 //! during or after it, 1 any other failure.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use gvf_safetyd::output::Telemetry;
 use gvf_safetyd::run::StopSignal;
-use gvf_safetyd::run::{check_bus_policy, run_live, RunReport};
+use gvf_safetyd::run::{check_bus_policy, run_live, LiveOutputs, RunReport};
 use gvf_safetyd::run::{run_replay, ReplayOptions};
 use gvf_safetyd::setup::prepare;
 use gvf_safetyd::{Config, DaemonError};
@@ -35,6 +36,11 @@ enum Command {
         /// every output, as an LCM log; `replay --in` it to reproduce the run byte for byte.
         #[arg(long, value_name = "FILE.lcmlog")]
         record: Option<PathBuf>,
+        /// Serve a live Foxglove view of the run (WebSocket, Foxglove protocol v1) on
+        /// ADDR:PORT; without a value on 127.0.0.1:8765. Off by default.
+        #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+              default_missing_value = gvf_safetyd::output::FOXGLOVE_DEFAULT_ADDR)]
+        foxglove: Option<SocketAddr>,
         /// Log lines on stderr as text or one JSON object per line (`RUST_LOG` filters both).
         #[arg(long, value_enum, default_value_t = LogFormat::Text)]
         log_format: LogFormat,
@@ -139,6 +145,12 @@ fn finish(config: &Config, telemetry: &Telemetry, r: &RunReport) -> Result<(), D
             rec.events, rec.dropped
         ));
     }
+    if let Some(v) = r.foxglove {
+        say(&format!(
+            "foxglove: {} clients served, {} refused, {} messages sent, {} dropped by the queue, {} dropped for slow clients",
+            v.clients_total, v.clients_refused, v.sent, v.queue_dropped, v.client_dropped
+        ));
+    }
     telemetry.write_histograms(&config.telemetry.histogram_dir)?;
     Ok(())
 }
@@ -149,13 +161,22 @@ fn run(cli: Cli, stop: Arc<StopSignal>) -> Result<(), DaemonError> {
             say(gvf_safetyd::config::print_config().trim_end());
             Ok(())
         }
-        Command::Run { config, record, .. } => {
+        Command::Run {
+            config,
+            record,
+            foxglove,
+            ..
+        } => {
             let p = prepare(config.as_deref())?;
             let cfg = &p.config;
             let env_url = std::env::var_os("LCM_DEFAULT_URL");
             let url = gvf_safetyd::bus::bus_url(env_url.as_deref(), &cfg.bus.default_url)?;
             check_bus_policy(&url, cfg)?;
-            let report = run_live(cfg, &url, p.models, stop, record.as_deref())?;
+            let outputs = LiveOutputs {
+                record: record.as_deref(),
+                foxglove,
+            };
+            let report = run_live(cfg, &url, p.models, stop, outputs)?;
             finish(cfg, &report.telemetry, &report)
         }
         Command::Replay {

@@ -281,7 +281,7 @@ fn raw_json(data: &[u8], note: &str) -> String {
 }
 
 /// Standard base64 with padding (RFC 4648).
-fn base64(data: &[u8], out: &mut String) {
+pub(crate) fn base64(data: &[u8], out: &mut String) {
     const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     for chunk in data.chunks(3) {
         let b = [

@@ -1,11 +1,13 @@
 //! `gvf_foxglove`: gvf-safety's LCM messages as Foxglove channels, the conversion behind
-//! `gvf-tools export-mcap` (an MCAP file), written against the Foxglove SDK's context so that
-//! any of its sinks (a live WebSocket server too) receives the same topics.
+//! `gvf-tools export-mcap` (an MCAP file) and the daemon's live view (`gvf-safetyd run
+//! --foxglove`, a WebSocket server), both written against the Foxglove SDK's context.
 //!
 //! - [`scene`]: the pure conversions (points into the vehicle frame, boxes, ego, frames).
 //! - [`Bridge`]: one SDK context's channels; `log(channel, bytes, utime)` per message.
+//! - [`live`]: the WebSocket server of the live view and the tick's feed into it.
 
 pub mod bridge;
+pub mod live;
 pub mod scene;
 
 pub use bridge::{Bridge, Logged, BOXES_TOPIC, EGO_TOPIC, RAW_SCHEMA_NAME, TF_TOPIC};

@@ -51,15 +51,7 @@ impl<R: Read> Read for Counted<R> {
 /// The configured sensors (mountings), the vehicle geometry and the safety zones of a
 /// daemon config, as the Foxglove conversion's rig.
 pub fn rig(config: &gvf_safetyd::Config) -> Rig {
-    Rig {
-        sensors: config
-            .sensors
-            .iter()
-            .map(|s| (s.id.clone(), s.kind, s.extrinsics.vehicle_from_sensor()))
-            .collect(),
-        geometry: config.perception.geometry,
-        zones: config.perception.zones,
-    }
+    gvf_safetyd::output::rig(config)
 }
 
 /// The daemon config at `path` for what it says about the vehicle (sensors, geometry, boxes,

@@ -52,12 +52,9 @@ impl Default for BusConfig {
 }
 
 impl BusConfig {
-    /// Range and channel-name checks; errors name the field.
-    pub(super) fn validate(&self) -> Result<(), Invalid> {
-        if !(1..=10_000).contains(&self.lcm_queue_messages) {
-            return Invalid::field("bus.lcm_queue_messages", "must be in 1..=10000");
-        }
-        let channels = [
+    /// Every channel with its config key: the two inputs first, then the outputs.
+    fn named_channels(&self) -> [(&'static str, &String); 7] {
+        [
             ("bus.sensor_points_channel", &self.sensor_points_channel),
             ("bus.ego_state_channel", &self.ego_state_channel),
             ("bus.acc_command_channel", &self.acc_command_channel),
@@ -65,7 +62,24 @@ impl BusConfig {
             ("bus.rear_alert_channel", &self.rear_alert_channel),
             ("bus.monitor_stats_channel", &self.monitor_stats_channel),
             ("bus.gvf_quality_channel", &self.gvf_quality_channel),
-        ];
+        ]
+    }
+
+    /// The channels a record or the live view carries, numbered in this order: the two
+    /// inputs (points, ego state) first, then the outputs.
+    pub fn run_channels(&self) -> Vec<String> {
+        self.named_channels()
+            .into_iter()
+            .map(|(_, c)| c.clone())
+            .collect()
+    }
+
+    /// Range and channel-name checks; errors name the field.
+    pub(super) fn validate(&self) -> Result<(), Invalid> {
+        if !(1..=10_000).contains(&self.lcm_queue_messages) {
+            return Invalid::field("bus.lcm_queue_messages", "must be in 1..=10000");
+        }
+        let channels = self.named_channels();
         for (i, (field, ch)) in channels.iter().enumerate() {
             if ch.is_empty() || ch.len() > 63 || !ch.bytes().all(channel_name_byte) {
                 return Invalid::field(

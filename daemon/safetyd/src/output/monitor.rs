@@ -4,7 +4,7 @@
 use msg_types::MonitorStats;
 
 use crate::input::InputCounts;
-use crate::output::Summary;
+use crate::output::{Summary, ViewDrops};
 use crate::stages::TickCounts;
 
 fn c(v: u64) -> i64 {
@@ -17,6 +17,7 @@ pub fn fill_monitor_stats(
     input: &InputCounts,
     tick: &TickCounts,
     deadline_misses: u64,
+    view: ViewDrops,
     [compute, jitter, latency]: [Summary; 3],
     out: &mut MonitorStats,
 ) {
@@ -38,6 +39,8 @@ pub fn fill_monitor_stats(
         msgs_undelivered: c(input.undelivered()),
         points_nonfinite: c(tick.latch.points_nonfinite),
         fail_safe_entries: c(tick.fail_safe_entries),
+        foxglove_queue_dropped: c(view.queue),
+        foxglove_client_dropped: c(view.clients),
         tick_compute_p50_us: compute.p50_us,
         tick_compute_p99_us: compute.p99_us,
         tick_compute_p999_us: compute.p999_us,

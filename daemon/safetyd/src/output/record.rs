@@ -210,19 +210,7 @@ impl<S: OutputSink> RecordingSink<S> {
             path: path.to_path_buf(),
             source,
         })?;
-        let b = &config.bus;
-        let channels: Vec<String> = [
-            &b.sensor_points_channel,
-            &b.ego_state_channel,
-            &b.acc_command_channel,
-            &b.safety_state_channel,
-            &b.rear_alert_channel,
-            &b.monitor_stats_channel,
-            &b.gvf_quality_channel,
-        ]
-        .into_iter()
-        .cloned()
-        .collect();
+        let channels = config.bus.run_channels();
         let (tx, rx) = crossbeam_channel::bounded::<Event>(MAX_EVENTS_IN_FLIGHT);
         let (spare_tx, spare) = crossbeam_channel::bounded::<Vec<u8>>(SPARE_BUFFERS);
         for _ in 0..SPARE_BUFFERS {

@@ -17,6 +17,21 @@ pub trait OutputSink {
     /// their bytes (the daemon records its run, [`crate::output`]) come here. Other sinks let
     /// the bytes go.
     fn record_input(&mut self, _recv_us: i64, _class: ChannelClass, _data: Vec<u8>) {}
+
+    /// What the live Foxglove view dropped so far (none without one).
+    fn view_drops(&self) -> ViewDrops {
+        ViewDrops::default()
+    }
+}
+
+/// Messages the live Foxglove view dropped (`monitor_stats_t.foxglove_queue_dropped`,
+/// `foxglove_client_dropped`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ViewDrops {
+    /// Not taken by the view's thread (its queue full).
+    pub queue: u64,
+    /// Not sent to a client whose backlog was full (once per client).
+    pub clients: u64,
 }
 
 /// Writes every output as one log event stamped with the tick time (deterministic).

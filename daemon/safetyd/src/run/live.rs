@@ -2,6 +2,7 @@
 //! [`TickLoop`] on absolute CLOCK_MONOTONIC deadlines; a prompt stop on SIGINT/SIGTERM (the
 //! receive thread is given at most [`RECEIVER_JOIN_TIMEOUT`]).
 
+use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -14,7 +15,7 @@ use crate::error::DaemonError;
 use crate::input::{InputCounters, InputCounts, InputDecoder};
 use crate::output::OutputSink;
 use crate::output::Telemetry;
-use crate::output::{RecordSummary, RecordingSink};
+use crate::output::{LiveViewSink, RecordSummary, RecordingSink};
 use crate::run::StopSignal;
 use crate::run::TickStart;
 use crate::run::{Clock, MonotonicClock};
@@ -34,6 +35,17 @@ pub struct RunReport {
     pub deadline_misses: u64,
     /// The run's record, if one was written.
     pub record: Option<RecordSummary>,
+    /// The live Foxglove view's final counters, if it ran.
+    pub foxglove: Option<gvf_foxglove::live::LiveStats>,
+}
+
+/// What a live run writes or serves besides the bus.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LiveOutputs<'a> {
+    /// Write the run's record there ([`crate::output`]).
+    pub record: Option<&'a Path>,
+    /// Serve the live Foxglove view there.
+    pub foxglove: Option<SocketAddr>,
 }
 
 /// Refuse a multicast URL with a TTL above 0 unless the config allows it.
@@ -112,15 +124,16 @@ impl InputSource for HandOverSource<'_> {
     }
 }
 
-/// Run live on the bus at `url` ([`crate::bus::bus_url`]) until `stop`; with `record`, write
-/// the run's record there ([`crate::output`]).
+/// Run live on the bus at `url` ([`crate::bus::bus_url`]) until `stop`, with the record and
+/// the live view `outputs` asks for.
 pub fn run_live(
     config: &Config,
     url: &str,
     models: Models,
     stop: Arc<StopSignal>,
-    record: Option<&Path>,
+    outputs: LiveOutputs<'_>,
 ) -> Result<RunReport, DaemonError> {
+    let record = outputs.record;
     let clock = Arc::new(MonotonicClock::new());
     let counters = Arc::new(InputCounters::default());
     let decoder = InputDecoder::new(config, counters.clone());
@@ -132,10 +145,19 @@ pub fn run_live(
     let mut pipeline = Pipeline::new(config, models)?;
     pipeline.recycle_clouds_to(decoder.cloud_recycler());
     let lcm_sink = LcmSink::new(url)?;
-    let mut sink = match record {
-        Some(path) => LiveSink::Recording(RecordingSink::create(lcm_sink, path, config)?),
-        None => LiveSink::Bus(lcm_sink),
+    let mut sink = match (record, outputs.foxglove) {
+        (Some(path), None) => LiveSink::Recording(RecordingSink::create(lcm_sink, path, config)?),
+        (None, None) => LiveSink::Bus(lcm_sink),
+        (None, Some(addr)) => LiveSink::View(LiveViewSink::start(lcm_sink, addr, config, false)?),
+        (Some(path), Some(addr)) => LiveSink::ViewRecording(LiveViewSink::start(
+            RecordingSink::create(lcm_sink, path, config)?,
+            addr,
+            config,
+            true,
+        )?),
     };
+    // The receive thread keeps the inputs' bytes for the record and the view.
+    let keep_bytes = record.is_some() || outputs.foxglove.is_some();
     let witness = open_witness(url);
     let receiver = spawn_receiver(
         url.to_owned(),
@@ -143,7 +165,7 @@ pub fn run_live(
         handover.clone(),
         clock.clone(),
         stop.clone(),
-        record.is_some(),
+        keep_bytes,
         config.bus.lcm_queue_messages,
         witness.as_ref().map(Witness::inode),
     )?;
@@ -195,8 +217,17 @@ pub fn run_live(
              unicast to the port): undelivered is a lower bound"
         );
     }
-    let record = match sink {
-        LiveSink::Recording(r) => {
+    let (recording, foxglove) = match sink {
+        LiveSink::Bus(_) => (None, None),
+        LiveSink::Recording(r) => (Some(r), None),
+        LiveSink::View(v) => (None, Some(v.finish().1)),
+        LiveSink::ViewRecording(v) => {
+            let (r, stats) = v.finish();
+            (Some(r), Some(stats))
+        }
+    };
+    let record = match recording {
+        Some(r) => {
             let (_, summary) = r.finish()?;
             if summary.dropped > 0 {
                 tracing::warn!(
@@ -206,7 +237,7 @@ pub fn run_live(
             }
             Some(summary)
         }
-        LiveSink::Bus(_) => None,
+        None => None,
     };
     Ok(RunReport {
         telemetry,
@@ -214,6 +245,7 @@ pub fn run_live(
         ticks: pipeline.counts(),
         deadline_misses: totals.deadline_misses,
         record,
+        foxglove,
     })
 }
 
@@ -232,10 +264,12 @@ fn open_witness(url: &str) -> Option<Witness> {
         .ok()
 }
 
-/// The live outputs: the bus, or the bus and the run's record.
+/// The live outputs: the bus, and the run's record and the live view if asked for.
 enum LiveSink {
     Bus(LcmSink),
     Recording(RecordingSink<LcmSink>),
+    View(LiveViewSink<LcmSink>),
+    ViewRecording(LiveViewSink<RecordingSink<LcmSink>>),
 }
 
 impl LiveSink {
@@ -243,6 +277,8 @@ impl LiveSink {
         match self {
             LiveSink::Bus(s) => s,
             LiveSink::Recording(s) => s,
+            LiveSink::View(s) => s,
+            LiveSink::ViewRecording(s) => s,
         }
     }
 }

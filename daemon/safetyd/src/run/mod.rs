@@ -15,7 +15,9 @@ pub use clock::{Clock, MockClock, MonotonicClock};
 pub use event_log::{
     BurstKind, Cause, Event, EventLog, FirstNames, Health, Observed, BURST_LOG_INTERVAL_US,
 };
-pub use live::{check_bus_policy, run_live, HandOverSource, RunReport, RECEIVER_JOIN_TIMEOUT};
+pub use live::{
+    check_bus_policy, run_live, HandOverSource, LiveOutputs, RunReport, RECEIVER_JOIN_TIMEOUT,
+};
 pub use replay::{run_replay, ReplayOptions};
 pub use schedule::{Schedule, TickStart};
 pub use stop::StopSignal;

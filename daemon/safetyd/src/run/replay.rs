@@ -213,5 +213,6 @@ pub fn run_replay(
         ticks: pipeline.counts(),
         deadline_misses: misses,
         record: None,
+        foxglove: None,
     })
 }

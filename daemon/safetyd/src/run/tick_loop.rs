@@ -182,6 +182,7 @@ impl TickLoop<'_> {
                         &rt.counters.snapshot(),
                         &self.pipeline.counts(),
                         schedule.misses(),
+                        sink.view_drops(),
                         telemetry.take_interval(),
                         &mut stats,
                     );
