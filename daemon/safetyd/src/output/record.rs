@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use msg_types::log::LogWriter;
 
 use crate::config::{Config, RecordConfig};
@@ -24,6 +24,9 @@ pub const MAX_BYTES_IN_FLIGHT: usize = 256 << 20;
 
 /// Events waiting for the writer beyond which events are dropped.
 const MAX_EVENTS_IN_FLIGHT: usize = 8192;
+
+/// How long the writer sleeps when it finds its queue empty.
+const WRITER_POLL: Duration = Duration::from_millis(2);
 
 /// Spare buffers kept for output copies (only small ones: a LIDAR cloud's bytes are freed).
 const SPARE_BUFFERS: usize = 64;
@@ -105,11 +108,9 @@ fn write_record(
     let mut unflushed = false;
     let mut next_flush = policy.interval.map(|i| Instant::now() + i);
     loop {
-        let got = match next_flush {
-            Some(at) => rx.recv_deadline(at),
-            None => rx.recv().map_err(|_| RecvTimeoutError::Disconnected),
-        };
-        match got {
+        // Polled, not blocked on: a writer parked on the queue would have to be woken by the
+        // tick's hand-over (a system call on the tick for every event); a sleeping one is not.
+        match rx.try_recv() {
             Ok(mut ev) => {
                 log.write_event(ev.utime_us, &names[ev.channel], &ev.data)?;
                 t.events += 1;
@@ -121,8 +122,14 @@ fn write_record(
                     let _ = spare_tx.try_send(ev.data);
                 }
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            Err(TryRecvError::Empty) => {
+                let nap = next_flush.map_or(WRITER_POLL, |at| {
+                    at.saturating_duration_since(Instant::now())
+                        .min(WRITER_POLL)
+                });
+                std::thread::sleep(nap);
+            }
+            Err(TryRecvError::Disconnected) => break,
         }
         let (Some(at), Some(interval)) = (next_flush, policy.interval) else {
             continue;

@@ -323,7 +323,7 @@ fn run_case(
     sink: &mut dyn OutputSink,
     sink_name: &str,
     ticks: u64,
-    recording: bool,
+    hands_off: bool,
     mut sweep: Option<&mut Sweep>,
 ) -> Result<Case> {
     const WARM: u64 = 100;
@@ -349,9 +349,9 @@ fn run_case(
         let now_us = t0 + k as i64 * period;
         while have && ev.utime <= now_us {
             if let Some(mut msg) = decoder.decode(&ev.channel, &ev.data, ev.utime) {
-                // Receive-thread work, outside the counted window: a recording daemon's
-                // inputs keep their encoded bytes for the record.
-                if recording {
+                // Receive-thread work, outside the counted window: the inputs of a daemon that
+                // records or serves the live view keep their encoded bytes.
+                if hands_off {
                     msg.set_raw(ev.data.clone());
                 }
                 pipeline.push_input(msg);
@@ -373,9 +373,9 @@ fn run_case(
                 .map_or(Ok(()), |s| s.step(&pipeline, now_us))
         });
         swept?;
-        if recording {
-            // The record's writer thread runs between ticks, as it does between the ticks of a
-            // live run; 1 ms apart is the daemon's fastest rate (1 kHz).
+        if hands_off {
+            // The record's writer thread (or the view's) runs between ticks, as it does between
+            // the ticks of a live run; 1 ms apart is the daemon's fastest rate (1 kHz).
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         if k >= WARM {
@@ -453,9 +453,9 @@ fn main() -> Result<()> {
     };
     for engine in [InferenceEngine::Onnxruntime, InferenceEngine::Native] {
         for (label, log, lidar) in [("radar", &radar, false), ("lidar", &lidar, true)] {
-            let case = |sink: &mut dyn OutputSink, sink_name: &str, recording: bool| {
+            let case = |sink: &mut dyn OutputSink, sink_name: &str, hands_off: bool| {
                 run_case(
-                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks, recording,
+                    &env, &models, engine, label, log, lidar, sink, sink_name, ticks, hands_off,
                     None,
                 )
             };
@@ -471,6 +471,28 @@ fn main() -> Result<()> {
             anyhow::ensure!(
                 summary.dropped == 0 && summary.events > 0,
                 "record of the allocation case: {summary:?}"
+            );
+            // The live Foxglove view (`run --foxglove`) with one subscriber taking every
+            // channel: the tick hands copies and the inputs' bytes to the view's thread.
+            let mut view = gvf_safetyd::output::LiveViewSink::start(
+                NullSink,
+                "127.0.0.1:0".parse().expect("an address"),
+                &config,
+                false,
+            )?;
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let subscriber =
+                gvf_foxglove::live::client::spawn_subscriber(view.local_addr(), stop.clone())?;
+            cases.push(case(&mut view, "LiveViewSink, one subscriber", true)?);
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            let got = subscriber
+                .join()
+                .map_err(|_| anyhow::anyhow!("subscriber panicked"))??;
+            let (_, stats) = view.finish();
+            anyhow::ensure!(
+                got.messages > 0 && stats.queue_dropped == 0,
+                "live view of the allocation case: {stats:?}, subscriber {got:?}"
             );
             if on_private_bus {
                 cases.push(case(

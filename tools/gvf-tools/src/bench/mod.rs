@@ -87,6 +87,10 @@ pub struct BenchArgs {
     /// every `record.flush_interval_ms`, and that with an `fdatasync` after every flush.
     #[arg(long)]
     pub compare_record: bool,
+    /// Loop: after each run, the same run serving the live Foxglove view (on loopback) to one
+    /// subscriber that takes every channel, as `run --foxglove` does.
+    #[arg(long)]
+    pub compare_foxglove: bool,
     /// Loop: which of the two logs to run (`radar`, `lidar`).
     #[arg(long, value_delimiter = ',', default_value = "radar,lidar")]
     pub loop_logs: Vec<String>,
@@ -185,6 +189,9 @@ fn loops(a: &BenchArgs) -> Result<()> {
             }
             if a.compare_record {
                 variants.extend(tick_loop::LoopVariant::RECORDING);
+            }
+            if a.compare_foxglove {
+                variants.push(tick_loop::LoopVariant::Foxglove);
             }
             for variant in variants {
                 let o = tick_loop::LoopOptions {

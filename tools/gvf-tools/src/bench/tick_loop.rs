@@ -1,18 +1,21 @@
 //! Loop benchmark of `gvf-tools bench loop`: the daemon's own fixed-rate tick loop
 //! (`gvf_safetyd::run::TickLoop`) at a given rate on a recorded log, beside `cyclictest` (Debian
 //! `rt-tests`) at the same interval and scheduling policy, run at the same time; optionally
-//! writing the run's record as `run --record` does.
+//! writing the run's record as `run --record` does, or serving the live Foxglove view to a
+//! subscriber as `run --foxglove` does.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use gvf_foxglove::live::client::{spawn_subscriber, Received};
 use gvf_safetyd::bus::HandOver;
 use gvf_safetyd::input::{InputCounters, InputDecoder, InputMsg};
 use gvf_safetyd::output::Telemetry;
-use gvf_safetyd::output::{FlushPolicy, OutputSink, RecordSummary, RecordingSink};
+use gvf_safetyd::output::{FlushPolicy, LiveViewSink, OutputSink, RecordSummary, RecordingSink};
 use gvf_safetyd::run::HandOverSource;
 use gvf_safetyd::run::StopSignal;
 use gvf_safetyd::run::{Clock, MonotonicClock};
@@ -106,6 +109,8 @@ pub struct LoopResult {
     pub cyclictest: Option<Cyclictest>,
     /// The run's record, when the variant writes one.
     pub record: Option<RecordRun>,
+    /// The live view, when the variant serves one.
+    pub foxglove: Option<FoxgloveRun>,
     /// Where the `.hgrm` files are.
     pub hgrm_dir: PathBuf,
 }
@@ -150,6 +155,23 @@ impl RecordRun {
             sync_mean_us: s.sync_total_us as f64 / s.syncs.max(1) as f64,
         }
     }
+}
+
+/// What the live view and its one subscriber did in a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct FoxgloveRun {
+    /// Messages the server sent.
+    pub sent: u64,
+    /// Messages the tick's queue dropped.
+    pub queue_dropped: u64,
+    /// Messages not sent to the slow subscriber.
+    pub client_dropped: u64,
+    /// Channels the subscriber took.
+    pub channels: u64,
+    /// Message frames it received.
+    pub received: u64,
+    /// Their bytes.
+    pub received_bytes: u64,
 }
 
 fn set_nice(nice: i32) {
@@ -336,17 +358,21 @@ pub enum LoopVariant {
     /// As [`LoopVariant::Record`], with an `fdatasync` after every flush
     /// (`record.sync_every_flushes = 1`).
     RecordSync,
+    /// Serving the live Foxglove view (on loopback) to one subscriber that takes every
+    /// channel (`run --foxglove`).
+    Foxglove,
 }
 
 impl LoopVariant {
     /// The comparison variants (every one but the daemon's own).
-    pub const COMPARISONS: [LoopVariant; 6] = [
+    pub const COMPARISONS: [LoopVariant; 7] = [
         LoopVariant::NoWarmUp,
         LoopVariant::NoSpin,
         LoopVariant::OrtEngine,
         LoopVariant::RecordUntimed,
         LoopVariant::Record,
         LoopVariant::RecordSync,
+        LoopVariant::Foxglove,
     ];
 
     /// The three recording variants, in the order `--compare-record` runs them.
@@ -387,6 +413,7 @@ impl LoopVariant {
             LoopVariant::RecordSync => {
                 Some(("record, timed flush and fdatasync", "record-fdatasync"))
             }
+            LoopVariant::Foxglove => Some(("foxglove live view, one subscriber", "foxglove")),
         }
     }
 
@@ -433,7 +460,10 @@ pub fn run_one(
         LoopVariant::OrtEngine => {
             config.models.engine = gvf_safetyd::model::InferenceEngine::Onnxruntime
         }
-        LoopVariant::RecordUntimed | LoopVariant::Record | LoopVariant::RecordSync => {}
+        LoopVariant::RecordUntimed
+        | LoopVariant::Record
+        | LoopVariant::RecordSync
+        | LoopVariant::Foxglove => {}
     }
     let period_us = config.period_us();
     config.tick.late_threshold_ms = config.tick.late_threshold_ms.min(period_us as f64 * 0.5e-3);
@@ -470,9 +500,28 @@ pub fn run_one(
         }
         None => None,
     };
-    let sink: &mut dyn OutputSink = match recording.as_mut() {
-        Some(r) => r,
-        None => &mut counting,
+    let mut view = match o.variant {
+        LoopVariant::Foxglove => {
+            let addr = "127.0.0.1:0".parse().expect("an address");
+            Some(LiveViewSink::start(
+                CountingSink::default(),
+                addr,
+                &config,
+                false,
+            )?)
+        }
+        _ => None,
+    };
+    let subscriber_stop = Arc::new(AtomicBool::new(false));
+    let subscriber = match &view {
+        Some(v) => Some(spawn_subscriber(v.local_addr(), subscriber_stop.clone())?),
+        None => None,
+    };
+    let keep_raw = policy.is_some() || view.is_some();
+    let sink: &mut dyn OutputSink = match (recording.as_mut(), view.as_mut()) {
+        (Some(r), _) => r,
+        (None, Some(v)) => v,
+        (None, None) => &mut counting,
     };
     let mut telemetry = Telemetry::new();
 
@@ -493,7 +542,7 @@ pub fn run_one(
         clock.clone(),
         start_us - period_us,
         stop.clone(),
-        policy.is_some(),
+        keep_raw,
     );
     let end_us = start_us + (o.duration_s * 1e6).round() as i64;
     let wall = Instant::now();
@@ -520,6 +569,26 @@ pub fn run_one(
             let bytes = std::fs::metadata(&record_path)?.len();
             std::fs::remove_file(&record_path)?;
             Some(RecordRun::new(p, bytes, &summary))
+        }
+        _ => None,
+    };
+    let foxglove = match (view, subscriber) {
+        (Some(v), Some(sub)) => {
+            // Let the server send what it converted last, then stop the subscriber.
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            subscriber_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            let got: Received = sub
+                .join()
+                .map_err(|_| anyhow::anyhow!("subscriber thread panicked"))??;
+            let (_, stats) = v.finish();
+            Some(FoxgloveRun {
+                sent: stats.sent,
+                queue_dropped: stats.queue_dropped,
+                client_dropped: stats.client_dropped,
+                channels: got.channels,
+                received: got.messages,
+                received_bytes: got.bytes,
+            })
         }
         _ => None,
     };
@@ -569,6 +638,7 @@ pub fn run_one(
         fail_safe_entries: counts.fail_safe_entries,
         cyclictest,
         record,
+        foxglove,
         hgrm_dir: dir,
     };
     print(&r);
@@ -608,6 +678,12 @@ fn print(r: &LoopResult) {
             w.syncs,
             w.sync_mean_us,
             w.sync_max_us
+        );
+    }
+    if let Some(f) = &r.foxglove {
+        println!(
+            "  foxglove: {} messages sent, {} dropped by the queue, {} for the subscriber; the subscriber took {} channels and received {} messages ({} bytes)",
+            f.sent, f.queue_dropped, f.client_dropped, f.channels, f.received, f.received_bytes
         );
     }
     if let Some(c) = &r.cyclictest {

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use foxglove::{ChannelId, Context, Metadata, RawChannel, Sink, SinkId};
 
 use super::protocol::{self, Advertised, Level, Request};
@@ -495,7 +495,9 @@ struct Server {
     session: String,
 }
 
-/// How long the server thread waits for an event before it serves the sockets again.
+/// How long the server thread sleeps when it finds no event. It polls rather than blocks on
+/// the queue: a thread parked on the queue would have to be woken by the tick's hand-over (a
+/// system call on the tick for every message); a sleeping one is not.
 const POLL: Duration = Duration::from_millis(5);
 /// Most events converted between two rounds of socket service.
 const EVENTS_PER_ROUND: usize = 64;
@@ -517,18 +519,21 @@ impl Server {
         let mut bridge = Bridge::new(&ctx, rig);
         while !self.stop.load(Ordering::Relaxed) {
             self.accept();
-            let mut got = match self.rx.recv_timeout(POLL) {
-                Ok(ev) => Some(ev),
-                Err(RecvTimeoutError::Timeout) => None,
-                Err(RecvTimeoutError::Disconnected) => break,
-            };
             let mut n = 0;
-            while let Some(ev) = got.take() {
-                self.convert(&mut bridge, ev);
-                n += 1;
-                if n < EVENTS_PER_ROUND {
-                    got = self.rx.try_recv().ok();
+            let mut idle = false;
+            while n < EVENTS_PER_ROUND {
+                match self.rx.try_recv() {
+                    Ok(ev) => self.convert(&mut bridge, ev),
+                    Err(TryRecvError::Empty) => {
+                        idle = true;
+                        break;
+                    }
+                    Err(TryRecvError::Disconnected) => {
+                        self.stop.store(true, Ordering::Relaxed);
+                        break;
+                    }
                 }
+                n += 1;
             }
             self.deliver(&collector);
             for c in &mut self.clients {
@@ -536,6 +541,9 @@ impl Server {
                 c.flush();
             }
             self.reap();
+            if idle {
+                std::thread::sleep(POLL);
+            }
         }
         for c in &mut self.clients {
             c.close(1001);
@@ -695,114 +703,9 @@ impl Server {
 
 #[cfg(test)]
 mod tests {
+    use super::super::client::Client as TestClient;
     use super::*;
     use msg_types::{AccCommand, SafetyState};
-
-    /// A minimal client on loopback: the handshake, masked text frames, unmasked reads.
-    struct TestClient {
-        s: TcpStream,
-        buf: Vec<u8>,
-    }
-
-    impl TestClient {
-        fn connect(addr: SocketAddr, protocol: &str) -> std::io::Result<(Self, String)> {
-            let mut s = TcpStream::connect(addr)?;
-            s.set_read_timeout(Some(Duration::from_secs(5)))?;
-            write!(
-                s,
-                "GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-                 Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
-                 Sec-WebSocket-Protocol: {protocol}\r\n\r\n"
-            )?;
-            let mut head = Vec::new();
-            let mut b = [0u8; 1];
-            while !head.ends_with(b"\r\n\r\n") {
-                if s.read(&mut b)? == 0 {
-                    break;
-                }
-                head.push(b[0]);
-            }
-            Ok((
-                Self { s, buf: Vec::new() },
-                String::from_utf8_lossy(&head).into_owned(),
-            ))
-        }
-
-        fn send_text(&mut self, text: &str) {
-            let mut f = vec![0x81];
-            let n = text.len();
-            assert!(n < 126);
-            f.push(0x80 | n as u8);
-            let mask = [1u8, 2, 3, 4];
-            f.extend_from_slice(&mask);
-            f.extend(text.bytes().enumerate().map(|(i, x)| x ^ mask[i % 4]));
-            self.s.write_all(&f).unwrap();
-        }
-
-        /// The next server frame: (opcode, payload).
-        fn next(&mut self) -> (u8, Vec<u8>) {
-            loop {
-                if self.buf.len() >= 2 {
-                    let op = self.buf[0] & 0x0F;
-                    let (len, at) = match self.buf[1] & 0x7F {
-                        126 if self.buf.len() >= 4 => (
-                            usize::from(u16::from_be_bytes([self.buf[2], self.buf[3]])),
-                            4,
-                        ),
-                        127 if self.buf.len() >= 10 => (
-                            u64::from_be_bytes(self.buf[2..10].try_into().unwrap()) as usize,
-                            10,
-                        ),
-                        126 | 127 => (usize::MAX, 0),
-                        n => (usize::from(n), 2),
-                    };
-                    if len != usize::MAX && self.buf.len() >= at + len {
-                        let payload = self.buf[at..at + len].to_vec();
-                        self.buf.drain(..at + len);
-                        return (op, payload);
-                    }
-                }
-                let mut chunk = [0u8; 65536];
-                let n = self.s.read(&mut chunk).expect("server frame within 5 s");
-                assert!(n > 0, "server hung up");
-                self.buf.extend_from_slice(&chunk[..n]);
-            }
-        }
-
-        fn next_json(&mut self) -> serde_json::Value {
-            loop {
-                let (op, p) = self.next();
-                if op == opcode::TEXT {
-                    return serde_json::from_slice(&p).unwrap();
-                }
-            }
-        }
-
-        /// The next JSON message of operation `op` (others skipped).
-        fn next_op(&mut self, op: &str) -> serde_json::Value {
-            loop {
-                let m = self.next_json();
-                if m["op"] == op {
-                    return m;
-                }
-            }
-        }
-
-        /// The id of `topic`, from the advertisements that follow.
-        fn channel_id(&mut self, topic: &str) -> u64 {
-            loop {
-                let m = self.next_op("advertise");
-                if let Some(c) = m["channels"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .find(|c| c["topic"] == topic)
-                {
-                    return c["id"].as_u64().unwrap();
-                }
-            }
-        }
-    }
 
     fn loopback() -> SocketAddr {
         "127.0.0.1:0".parse().unwrap()
@@ -840,15 +743,16 @@ mod tests {
             "{head}"
         );
         assert!(head.contains("s3pPLMBiTxaQ9kYGzzhZRbK+xOo="), "{head}");
-        let info = c.next_json();
+        let info = c.next_json().unwrap();
         assert_eq!(info["op"], "serverInfo");
         assert_eq!(info["name"], "gvf-safetyd");
         // The channel exists once its first message went through.
         feed.send_copy(1_000_000, 0, &acc(0));
-        let id = c.channel_id("ACC_COMMAND");
+        let id = c.channel_id("ACC_COMMAND").unwrap();
         c.send_text(&format!(
             r#"{{"op":"subscribe","subscriptions":[{{"id":7,"channelId":{id}}}]}}"#
-        ));
+        ))
+        .unwrap();
         // Messages fed before the subscription reached the server are not sent: feed until
         // one arrives.
         let mut tick = 1;
@@ -856,14 +760,14 @@ mod tests {
             feed.send_copy(1_000_000 + tick * 50_000, 0, &acc(tick));
             tick += 1;
             std::thread::sleep(Duration::from_millis(20));
-            c.s.set_nonblocking(true).unwrap();
+            c.stream().set_nonblocking(true).unwrap();
             let mut chunk = [0u8; 4096];
-            if let Ok(n) = c.s.read(&mut chunk) {
-                c.buf.extend_from_slice(&chunk[..n]);
+            if let Ok(n) = c.stream().read(&mut chunk) {
+                c.push(&chunk[..n]);
             }
-            c.s.set_nonblocking(false).unwrap();
-            if c.buf.first() == Some(&0x82) {
-                break c.next();
+            c.stream().set_nonblocking(false).unwrap();
+            if c.pending().first() == Some(&0x82) {
+                break c.next_frame().unwrap();
             }
             assert!(tick < 200, "no message data");
         };
@@ -896,32 +800,34 @@ mod tests {
             head.contains("Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n"),
             "{head}"
         );
-        assert_eq!(c.next_json()["op"], "serverInfo");
+        assert_eq!(c.next_json().unwrap()["op"], "serverInfo");
         // One client at a time here: the next is turned away.
         let (_, head) = TestClient::connect(addr, "foxglove.sdk.v1").unwrap();
         assert!(head.starts_with("HTTP/1.1 503"), "{head}");
         // A subscription to a channel that does not exist, and an unsupported operation,
         // are answered with a status.
-        c.send_text(r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":999}]}"#);
-        let m = c.next_op("status");
+        c.send_text(r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":999}]}"#)
+            .unwrap();
+        let m = c.next_op("status").unwrap();
         assert_eq!(
             (m["op"].as_str(), m["level"].as_u64()),
             (Some("status"), Some(1)),
             "{m}"
         );
-        c.send_text(r#"{"op":"getParameters","parameterNames":[]}"#);
-        let m = c.next_op("status");
+        c.send_text(r#"{"op":"getParameters","parameterNames":[]}"#)
+            .unwrap();
+        let m = c.next_op("status").unwrap();
         assert!(
             m["message"].as_str().unwrap().contains("not supported"),
             "{m}"
         );
-        c.send_text("{not json");
-        let m = c.next_op("status");
+        c.send_text("{not json").unwrap();
+        let m = c.next_op("status").unwrap();
         assert_eq!(m["level"], 2, "{m}");
         // An unmasked frame is a protocol error: close with 1002.
-        c.s.write_all(&[0x81, 0x01, b'x']).unwrap();
+        c.stream().write_all(&[0x81, 0x01, b'x']).unwrap();
         let (op, p) = loop {
-            let f = c.next();
+            let f = c.next_frame().unwrap();
             if f.0 != opcode::TEXT {
                 break f;
             }
@@ -965,14 +871,15 @@ mod tests {
         options.client_backlog_bytes = 256 << 10;
         let (server, mut feed) = LiveServer::start(rig(), options).unwrap();
         let (mut c, _) = TestClient::connect(server.local_addr(), "foxglove.sdk.v1").unwrap();
-        c.next_json();
+        c.next_json().unwrap();
         // Raw (foreign) messages of 64 KiB: JSON with base64, about 87 KiB each.
         let foreign = vec![0x55u8; 64 << 10];
         feed.send_copy(0, 0, &foreign);
-        let id = c.channel_id("SENSOR_POINTS");
+        let id = c.channel_id("SENSOR_POINTS").unwrap();
         c.send_text(&format!(
             r#"{{"op":"subscribe","subscriptions":[{{"id":1,"channelId":{id}}}]}}"#
-        ));
+        ))
+        .unwrap();
         std::thread::sleep(Duration::from_millis(100));
         // The client reads nothing from here on; its socket buffers fill, then its backlog.
         let deadline = Instant::now() + Duration::from_secs(20);

@@ -2,6 +2,7 @@
 //! same topics as the MCAP export while the daemon runs; fed from the tick through a bounded
 //! queue that drops and counts rather than wait.
 
+pub mod client;
 mod protocol;
 mod server;
 pub mod ws;
