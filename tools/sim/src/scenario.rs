@@ -111,6 +111,11 @@ pub struct ScenarioParams {
     pub front_sensor_raise_m: f64,
     /// The front radar is pitched down by this much more than the rig says (degrees).
     pub front_sensor_pitch_down_deg: f64,
+    /// When the shifts of the ego and its sensors take effect (s from the start): before it the
+    /// ego's speed-control layer has the scenario's default lag and the front radar sits where
+    /// the rig says; from it `ego_lag_tau_s`, `front_sensor_raise_m` and
+    /// `front_sensor_pitch_down_deg` apply. 0: from the start.
+    pub shift_start_s: f64,
 }
 
 /// The parameter keys accepted by `ScenarioParams::set`.
@@ -141,6 +146,7 @@ pub const PARAM_KEYS: &[&str] = &[
     "random_events_per_min",
     "front_sensor_raise_m",
     "front_sensor_pitch_down_deg",
+    "shift_start_s",
 ];
 
 fn parse_f64(key: &str, value: &str) -> Result<f64, SimError> {
@@ -213,6 +219,7 @@ impl ScenarioParams {
             random_events_per_min: 0.0,
             front_sensor_raise_m: 0.0,
             front_sensor_pitch_down_deg: 0.0,
+            shift_start_s: 0.0,
         };
         match kind {
             ScenarioKind::EmergencyStop => ScenarioParams {
@@ -318,6 +325,7 @@ impl ScenarioParams {
                 }
                 self.front_sensor_pitch_down_deg = v;
             }
+            "shift_start_s" => self.shift_start_s = nn()?,
             _ => {
                 return Err(SimError::UnknownParam(
                     key.to_string(),

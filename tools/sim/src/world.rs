@@ -127,6 +127,14 @@ struct MountedSensor {
     model: SensorModel,
 }
 
+/// The shifts of the ego and its sensors still to come (`shift_start_s` > 0).
+#[derive(Debug, Clone, Copy)]
+struct PendingShift {
+    at_us: i64,
+    /// The ego's lag from then.
+    lag_tau_s: f64,
+}
+
 /// The world. Build with `World::new` (radar-only default rig) or `World::with_rig`.
 pub struct World {
     scenario: ScenarioKind,
@@ -143,6 +151,7 @@ pub struct World {
     duration_us: i64,
     collision: Option<CollisionKind>,
     last_command: EgoCommand,
+    pending_shift: Option<PendingShift>,
 }
 
 fn random_geometry(rng: &mut StdRng) -> VehicleGeometry {
@@ -172,8 +181,17 @@ impl World {
     pub fn with_rig(spec: &ScenarioSpec, seed: u64, rig: Vec<SensorSpec>) -> World {
         let mut scen_rng = StdRng::seed_from_u64(derive_seed(seed, STREAM_SCENARIO));
         let (base, params) = spec.resolve(&mut scen_rng);
-        let ego_params = EgoParams {
+        let shift_at_us = (params.shift_start_s * 1e6).round() as i64;
+        let pending_shift = (shift_at_us > 0).then_some(PendingShift {
+            at_us: shift_at_us,
             lag_tau_s: params.ego_lag_tau_s,
+        });
+        let ego_params = EgoParams {
+            lag_tau_s: if pending_shift.is_some() {
+                ScenarioParams::defaults(base).ego_lag_tau_s
+            } else {
+                params.ego_lag_tau_s
+            },
             max_accel_mps2: params.ego_max_accel_mps2,
             max_decel_mps2: params.ego_max_decel_mps2,
             max_jerk_mps3: params.ego_max_jerk_mps3,
@@ -184,7 +202,13 @@ impl World {
         let vehicles = build_traffic(&params, &ego, &ego_geometry, &mut scen_rng);
         let sensors = rig
             .into_iter()
-            .map(|spec| mount_shifted(spec, &params))
+            .map(|spec| {
+                if pending_shift.is_some() {
+                    spec
+                } else {
+                    mount_shifted(spec, &params)
+                }
+            })
             .enumerate()
             .map(|(i, spec)| {
                 let s = derive_seed(seed, STREAM_SENSOR_BASE + i as u64);
@@ -214,6 +238,7 @@ impl World {
             time_us: 0,
             collision: None,
             last_command: EgoCommand::TargetSpeed(0.0),
+            pending_shift,
         };
         world.last_command = EgoCommand::TargetSpeed(
             world
@@ -237,6 +262,7 @@ impl World {
             };
         }
         self.last_command = cmd;
+        self.apply_due_shift();
         for sub in 0..SUBSTEPS {
             let now_us = self.time_us + sub * SUBSTEP_US;
             for i in 0..self.vehicles.len() {
@@ -258,6 +284,28 @@ impl World {
         StepResult {
             collision: self.collision,
             done: self.is_done(),
+        }
+    }
+
+    /// From `shift_start_s` on: the ego's lag and the front radar's mount the scenario shifts
+    /// to (the radar keeps its noise stream).
+    fn apply_due_shift(&mut self) {
+        let Some(shift) = self.pending_shift else {
+            return;
+        };
+        if self.time_us < shift.at_us {
+            return;
+        }
+        self.pending_shift = None;
+        self.ego.params.lag_tau_s = shift.lag_tau_s;
+        for s in &mut self.sensors {
+            let moved = mount_shifted(s.spec.clone(), &self.params);
+            if moved.extrinsics != s.spec.extrinsics {
+                if let SensorModel::Radar(r) = &mut s.model {
+                    r.remount(&moved.extrinsics);
+                }
+                s.spec = moved;
+            }
         }
     }
 
@@ -461,6 +509,7 @@ impl World {
 
     /// Fill `frame` with one capture from every configured sensor, reusing its arrays.
     pub fn sense(&mut self, frame: &mut SensorFrame) {
+        self.apply_due_shift();
         self.build_scene();
         frame.time_us = self.time_us;
         let same_layout = frame.clouds.len() == self.sensors.len()
@@ -482,6 +531,7 @@ impl World {
                 .collect();
         }
         for (s, out) in self.sensors.iter_mut().zip(frame.clouds.iter_mut()) {
+            out.extrinsics = s.spec.extrinsics;
             match &mut s.model {
                 SensorModel::Radar(r) => r.scan(&self.scene, &mut out.cloud),
                 SensorModel::Lidar(l) => l.scan(&self.scene, &mut out.cloud),

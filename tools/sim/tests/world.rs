@@ -252,3 +252,46 @@ fn a_moved_front_sensor_is_mounted_where_the_parameters_say() {
         .set("front_sensor_pitch_down_deg", "50")
         .is_err());
 }
+
+#[test]
+fn shifts_take_effect_at_shift_start_s() {
+    let shifts = [
+        ("no_traffic", "1"),
+        ("ego_lag_tau_s", "2.1"),
+        ("front_sensor_raise_m", "0.5"),
+        ("front_sensor_pitch_down_deg", "3"),
+    ];
+    let mut nominal = World::new(&spec("follow-and-stop", &[("no_traffic", "1")]), 3);
+    let mut later = {
+        let mut kv = shifts.to_vec();
+        kv.push(("shift_start_s", "2"));
+        World::new(&spec("follow-and-stop", &kv), 3)
+    };
+    let mut at_once = World::new(&spec("follow-and-stop", &shifts), 3);
+    let v0 = nominal.ego().speed_mps;
+    // Before the shift: the nominal ego and mount, step for step.
+    let mut frame = SensorFrame::default();
+    for step in 0..40 {
+        let cmd = EgoCommand::TargetSpeed(v0 + if step < 20 { 0.0 } else { 1.0 });
+        nominal.step(cmd);
+        later.step(cmd);
+        at_once.step(cmd);
+        assert_eq!(nominal.ego().speed_mps, later.ego().speed_mps);
+        assert_eq!(nominal.rig(), later.rig());
+    }
+    // From 2 s: the shifted mount, and the slower speed-control layer.
+    let v1 = nominal.ego().speed_mps;
+    for _ in 0..40 {
+        let cmd = EgoCommand::TargetSpeed(v1 + 4.0);
+        nominal.step(cmd);
+        later.step(cmd);
+    }
+    later.sense(&mut frame);
+    assert_eq!(later.rig()[0], at_once.rig()[0]);
+    assert_eq!(frame.clouds[0].extrinsics, at_once.rig()[0].extrinsics);
+    let (gain_nominal, gain_later) = (nominal.ego().speed_mps - v1, later.ego().speed_mps - v1);
+    assert!(
+        gain_later < 0.8 * gain_nominal,
+        "{gain_later} vs {gain_nominal}"
+    );
+}

@@ -98,6 +98,12 @@ impl RadarModel {
         }
     }
 
+    /// The radar moved to `extrinsics` (its noise stream goes on).
+    pub fn remount(&mut self, extrinsics: &Extrinsics) {
+        self.sensor_from_vehicle = extrinsics.vehicle_from_sensor().inverse();
+        self.origin_v = Point3::new(extrinsics.x_m, extrinsics.y_m, extrinsics.z_m);
+    }
+
     fn n(&mut self) -> f32 {
         self.unit.sample(&mut self.rng)
     }
@@ -189,9 +195,9 @@ impl RadarModel {
                 let r = self.rng.random_range(p.min_range_m.max(2.0)..p.max_range_m);
                 let az = self.rng.random_range(-half_fov..half_fov);
                 let el = if self.rng.random::<f64>() < p.clutter_ground_fraction {
-                    // The road under the beam: height −mount ± 5 cm in the sensor frame.
-                    let z_s = -self.origin_v.z + 0.05 * self.n();
-                    (z_s / r).clamp(-1.0, 1.0).asin()
+                    // The road under the beam, ± 5 cm.
+                    let dz = 0.05 * self.n();
+                    self.ground_elevation(r, az, dz)
                 } else {
                     self.rng.random_range(-0.05f32..0.05)
                 };
@@ -201,6 +207,24 @@ impl RadarModel {
                 out.push(x, y, z, p.rcs_dbsm - 15.0 + 3.0 * self.n(), rv);
             }
         }
+    }
+}
+
+impl RadarModel {
+    /// Elevation (sensor frame) at which the ray of range `r` and azimuth `az` meets the road
+    /// at height `dz` (vehicle frame), wherever the radar is mounted: a level mount sees the
+    /// road at −mount height, a pitched or rolled one on a tilted plane.
+    fn ground_elevation(&self, r: f32, az: f32, dz: f32) -> f32 {
+        // The vehicle's up axis in the sensor frame.
+        let up = self.sensor_from_vehicle.rotation * Vector3::z();
+        let c = -self.origin_v.z + dz;
+        if up.x == 0.0 && up.y == 0.0 && up.z == 1.0 {
+            return (c / r).clamp(-1.0, 1.0).asin();
+        }
+        // r (up.z sin el + (up.x cos az + up.y sin az) cos el) = c.
+        let (a, b) = (up.z, up.x * az.cos() + up.y * az.sin());
+        let norm = a.hypot(b);
+        (c / (r * norm)).clamp(-1.0, 1.0).asin() - b.atan2(a)
     }
 }
 
@@ -383,5 +407,54 @@ mod tests {
             .filter(|&k| (cloud.x[k] - 16.15).abs() > 1.0)
             .count();
         assert!(off_face > ghosts, "no clutter");
+    }
+
+    /// Ground clutter lies on the road in the vehicle frame however the radar is mounted; a
+    /// daemon that assumes the rig's level mount sees the road of a pitched-down radar rise
+    /// ahead of it.
+    #[test]
+    fn ground_clutter_lies_on_the_road_for_a_pitched_down_radar() {
+        let rig_ext = default_rig()[0].extrinsics;
+        let moved = Extrinsics {
+            z_m: rig_ext.z_m + 0.5,
+            pitch_rad: 3f32.to_radians(),
+            ..rig_ext
+        };
+        let params = RadarParams {
+            clutter_prob: 1.0,
+            clutter_ground_fraction: 1.0,
+            ..RadarParams::default()
+        };
+        let scene = Scene {
+            boxes: vec![],
+            ego_speed_mps: 10.0,
+        };
+        let (mut risen, mut points) = (0, 0);
+        for (ext, rises) in [(rig_ext, false), (moved, true)] {
+            let mut radar = RadarModel::new(params, &ext, 9);
+            let true_from_sensor = ext.vehicle_from_sensor();
+            let assumed_from_sensor = rig_ext.vehicle_from_sensor();
+            let mut cloud = Cloud::default();
+            for _ in 0..200 {
+                radar.scan(&scene, &mut cloud);
+                for k in 0..cloud.len() {
+                    let ps = Point3::new(cloud.x[k], cloud.y[k], cloud.z[k]);
+                    let truth = true_from_sensor * ps;
+                    assert!(truth.z.abs() < 0.3, "ground return at z {} m", truth.z);
+                    let assumed = assumed_from_sensor * ps;
+                    if rises {
+                        points += 1;
+                        // Beyond 19 m (mount 1 m, 3° down) the road appears above the ground.
+                        if assumed.x > 30.0 {
+                            assert!(assumed.z > 0.5, "{assumed:?}");
+                            risen += 1;
+                        }
+                    } else {
+                        assert!(assumed.z.abs() < 0.3);
+                    }
+                }
+            }
+        }
+        assert!(points > 200 && risen > 100, "{points} {risen}");
     }
 }
