@@ -88,7 +88,8 @@ def main():
             err(f"GVF_QUALITY tick {m.tick}: {n} rows")
         for name in ("cumulant", "gamma", "return_ticks", "window_s", "matured_ticks",
                      "counted_ticks", "counted_fraction", "rmse", "bias", "mean_abs_td_error",
-                     "card_rmse", "threshold_rmse", "over_threshold"):
+                     "card_rmse", "threshold_rmse", "threshold_abs_bias",
+                     "threshold_mean_abs_td_error", "over_threshold"):
             if len(getattr(m, name)) != n:
                 err(f"GVF_QUALITY tick {m.tick}: {name} has {len(getattr(m, name))} != {n}")
         for r in range(min(n, len(m.counted_ticks), len(m.rmse))):

@@ -10,7 +10,10 @@ use std::time::Instant;
 
 use gvf_core::cumulant::{GAMMAS, NUM_HORIZONS};
 use gvf_core::quality::QualityParams;
-use gvf_core::quality::{ModelSlot, QualityInput, QualityMonitor, QualityOutput, NUM_MODELS};
+use gvf_core::quality::{
+    ModelSlot, QualityInput, QualityMonitor, QualityOutput, WindowReference, NUM_MODELS,
+    NUM_WINDOWS,
+};
 
 const BATCH: usize = 256;
 
@@ -31,6 +34,7 @@ fn main() {
         window_ticks: [200, 1200],
         spread_mps: 0.3,
         factor: [12.0, 9.0, 3.0],
+        closed_loop_factor: 1.5,
         clear_fraction: 0.67,
         rmse_floor: 0.02,
         min_counted_ticks: 100,
@@ -39,6 +43,11 @@ fn main() {
     let slot = ModelSlot {
         present: true,
         card_rmse: [0.05; NUM_HORIZONS],
+        closed_loop: [[WindowReference {
+            rmse: 0.2,
+            abs_bias: 0.1,
+            mean_abs_td_error: 0.01,
+        }; NUM_WINDOWS]; NUM_HORIZONS],
     };
     let mut q = QualityMonitor::new(params, [slot; NUM_MODELS]).expect("valid parameters");
     let mut out = QualityOutput::default();

@@ -51,9 +51,13 @@ pub struct QualityParams {
     /// of the policy's random walk over `n` steps): a controller that brakes or accelerates
     /// steadily moves little per tick but far from what the policy would do.
     pub spread_mps: f32,
-    /// Per model (front, rear, speed): the prediction counts as unreliable when a window's
-    /// RMSE exceeds this times the reference RMSE.
+    /// Per model (front, rear, speed): without a closed-loop reference, the prediction counts
+    /// as unreliable when a window's RMSE exceeds this times the card's held-out RMSE.
     pub factor: [f64; NUM_MODELS],
+    /// With a closed-loop reference ([`ModelSlot::closed_loop`]): the prediction counts as
+    /// unreliable when a window's RMSE, |bias| or mean |TD error| exceeds this times the
+    /// reference's.
+    pub closed_loop_factor: f64,
     /// Cleared only while every window's RMSE stays below `clear_fraction` of its threshold
     /// (in (0, 1]: the hysteresis).
     pub clear_fraction: f64,
@@ -92,6 +96,12 @@ impl QualityParams {
                 ));
             }
         }
+        if !(self.closed_loop_factor.is_finite() && self.closed_loop_factor > 0.0) {
+            return Err(ParamError::new(
+                "closed_loop_factor",
+                format!("{} must be finite and > 0", self.closed_loop_factor),
+            ));
+        }
         if !(self.clear_fraction > 0.0 && self.clear_fraction <= 1.0) {
             return Err(ParamError::new(
                 "clear_fraction",
@@ -125,14 +135,67 @@ impl QualityParams {
     }
 }
 
+/// The statistics of one model, horizon and window: what a window reports and what a
+/// closed-loop reference gives for it.
+pub const STATISTICS: [&str; 3] = ["rmse", "abs_bias", "mean_abs_td_error"];
+
+/// A model's window figures on nominal traffic under the daemon's own controller (the largest
+/// over the calibration episodes' windows, `gvf-tools quality --calibrate`); `NaN`: none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowReference {
+    /// Largest window RMSE.
+    pub rmse: f64,
+    /// Largest window |bias|.
+    pub abs_bias: f64,
+    /// Largest window mean |TD error|.
+    pub mean_abs_td_error: f64,
+}
+
+impl WindowReference {
+    /// No reference.
+    pub const NONE: Self = Self {
+        rmse: f64::NAN,
+        abs_bias: f64::NAN,
+        mean_abs_td_error: f64::NAN,
+    };
+
+    /// The figures in the order of [`STATISTICS`].
+    pub fn values(&self) -> [f64; 3] {
+        [self.rmse, self.abs_bias, self.mean_abs_td_error]
+    }
+
+    /// From values in the order of [`STATISTICS`].
+    pub fn from_values([rmse, abs_bias, mean_abs_td_error]: [f64; 3]) -> Self {
+        Self {
+            rmse,
+            abs_bias,
+            mean_abs_td_error,
+        }
+    }
+
+    /// Whether it is a reference (every figure finite and > 0).
+    pub fn is_set(&self) -> bool {
+        self.values().iter().all(|v| v.is_finite() && *v > 0.0)
+    }
+}
+
+/// Name of a closed-loop reference figure in a model card's metrics:
+/// `quality.closed_loop.gamma_G.window_Ws.STAT`, `STAT` one of [`STATISTICS`].
+pub fn closed_loop_key(gamma: f32, window_s: f32, statistic: &str) -> String {
+    format!("quality.closed_loop.gamma_{gamma}.window_{window_s}s.{statistic}")
+}
+
 /// What the monitor knows of one model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelSlot {
     /// Whether the model runs (the speed model is optional).
     pub present: bool,
     /// The card's held-out RMSE per horizon (`NaN` when the card has none: that horizon is
-    /// published but takes no part in the decision).
+    /// published but takes no part in the decision unless it has a closed-loop reference).
     pub card_rmse: [f64; NUM_HORIZONS],
+    /// The closed-loop reference per horizon and window (short, long): where set, the window
+    /// is judged against it and `closed_loop_factor` instead of the card's RMSE.
+    pub closed_loop: [[WindowReference; NUM_WINDOWS]; NUM_HORIZONS],
 }
 
 impl Default for ModelSlot {
@@ -140,6 +203,7 @@ impl Default for ModelSlot {
         Self {
             present: false,
             card_rmse: [f64::NAN; NUM_HORIZONS],
+            closed_loop: [[WindowReference::NONE; NUM_WINDOWS]; NUM_HORIZONS],
         }
     }
 }
@@ -192,9 +256,10 @@ impl WindowFigures {
 pub struct QualityOutput {
     /// `[model][horizon][window]`; all zero / `NaN` for an absent model.
     pub figures: [[[WindowFigures; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
-    /// Per model and horizon: the RMSE above which a window sets the flag (`NaN` when the
-    /// horizon takes no part).
-    pub threshold_rmse: [[f32; NUM_HORIZONS]; NUM_MODELS],
+    /// `[model][horizon][window]`: the RMSE, |bias| and mean |TD error| (the order of
+    /// [`STATISTICS`]) above which the window sets the flag (`NaN` where a statistic takes no
+    /// part: without a closed-loop reference only the RMSE does, and only with a card RMSE).
+    pub thresholds: [[[[f32; 3]; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
     /// Per model, horizon and window: above the threshold with enough counted samples.
     pub over: [[[bool; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
     /// The predictions are unreliable (set, with hysteresis).
@@ -205,7 +270,7 @@ impl Default for QualityOutput {
     fn default() -> Self {
         Self {
             figures: [[[WindowFigures::default(); NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
-            threshold_rmse: [[f32::NAN; NUM_HORIZONS]; NUM_MODELS],
+            thresholds: [[[[f32::NAN; 3]; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
             over: [[[false; NUM_WINDOWS]; NUM_HORIZONS]; NUM_MODELS],
             unreliable: false,
         }
@@ -522,19 +587,35 @@ impl QualityMonitor {
         }
     }
 
+    /// The thresholds of a model's horizon and window (the order of [`STATISTICS`]; `None`
+    /// where a statistic takes no part): factor × the closed-loop reference where there is
+    /// one, else the RMSE's factor × the card's held-out RMSE (at least the floor).
+    fn thresholds(&self, m: usize, h: usize, w: usize) -> [Option<f64>; 3] {
+        let slot = &self.models[m].slot;
+        if !slot.present {
+            return [None; 3];
+        }
+        let reference = slot.closed_loop[h][w];
+        if reference.is_set() {
+            return reference
+                .values()
+                .map(|v| Some(v * self.params.closed_loop_factor));
+        }
+        [
+            self.reference_rmse(m, h).map(|r| r * self.params.factor[m]),
+            None,
+            None,
+        ]
+    }
+
     fn decide(&mut self, out: &mut QualityOutput) {
         let mut any_over = false;
         let mut all_clear = true;
         for m in 0..NUM_MODELS {
             for h in 0..NUM_HORIZONS {
-                let reference = if self.models[m].slot.present {
-                    self.reference_rmse(m, h)
-                } else {
-                    None
-                };
-                let factor = self.params.factor[m];
-                out.threshold_rmse[m][h] = reference.map_or(f32::NAN, |r| (r * factor) as f32);
                 for w in 0..NUM_WINDOWS {
+                    let thresholds = self.thresholds(m, h, w);
+                    out.thresholds[m][h][w] = thresholds.map(|t| t.map_or(f32::NAN, |t| t as f32));
                     let f = if self.models[m].slot.present {
                         self.models[m].horizons[h].sums[w].figures()
                     } else {
@@ -547,14 +628,15 @@ impl QualityMonitor {
                     };
                     out.figures[m][h][w] = f;
                     let enough = f.counted as usize >= self.params.min_counted_ticks;
-                    let rmse = f64::from(f.rmse);
-                    let over = match reference {
-                        Some(r) if enough => rmse > r * factor,
-                        _ => false,
-                    };
-                    if let Some(r) = reference {
-                        if enough && rmse >= r * factor * self.params.clear_fraction {
-                            all_clear = false;
+                    let values = [f.rmse, f.bias.abs(), f.mean_abs_td_error].map(f64::from);
+                    let mut over = false;
+                    for (v, t) in values.into_iter().zip(thresholds) {
+                        let Some(t) = t else { continue };
+                        if enough {
+                            over |= v > t;
+                            if v >= t * self.params.clear_fraction {
+                                all_clear = false;
+                            }
                         }
                     }
                     out.over[m][h][w] = over;
@@ -567,13 +649,13 @@ impl QualityMonitor {
             self.clear_run = 0;
         } else if self.unreliable {
             // Clearing needs evidence: the long windows must have enough counted samples.
+            let w = NUM_WINDOWS - 1;
             let evidence = (0..NUM_MODELS).any(|m| {
-                self.models[m].slot.present
-                    && (0..NUM_HORIZONS).any(|h| {
-                        self.reference_rmse(m, h).is_some()
-                            && self.models[m].horizons[h].sums[NUM_WINDOWS - 1].counted as usize
-                                >= self.params.min_counted_ticks
-                    })
+                (0..NUM_HORIZONS).any(|h| {
+                    self.thresholds(m, h, w).iter().any(Option::is_some)
+                        && self.models[m].horizons[h].sums[w].counted as usize
+                            >= self.params.min_counted_ticks
+                })
             });
             if all_clear && evidence {
                 self.clear_run += 1;

@@ -13,6 +13,7 @@ fn params(short: usize, long: usize) -> QualityParams {
         window_ticks: [short, long],
         spread_mps: 0.3,
         factor: [3.0; NUM_MODELS],
+        closed_loop_factor: 1.5,
         clear_fraction: 2.0 / 3.0,
         rmse_floor: 0.0,
         min_counted_ticks: 1,
@@ -25,6 +26,7 @@ fn front_only(card_rmse: f64) -> [ModelSlot; NUM_MODELS] {
         ModelSlot {
             present: true,
             card_rmse: [card_rmse; NUM_HORIZONS],
+            ..ModelSlot::default()
         },
         ModelSlot::default(),
         ModelSlot::default(),
@@ -121,7 +123,7 @@ fn a_correct_constant_prediction_has_no_error_and_no_td_error() {
     assert!(!out.unreliable);
     // The absent models publish nothing.
     assert_eq!(out.figures[1][0][0].matured, 0);
-    assert!(out.figures[2][0][0].rmse.is_nan() && out.threshold_rmse[2][0].is_nan());
+    assert!(out.figures[2][0][0].rmse.is_nan() && out.thresholds[2][0][0][0].is_nan());
 }
 
 #[test]
@@ -223,7 +225,7 @@ fn a_bad_model_sets_the_flag_and_a_good_one_clears_it_with_hysteresis() {
     }
     // gamma 0.1 matures first (n = 3); five counted samples are needed: tick 3 + 4 = 7.
     assert_eq!(first_set, Some(7));
-    assert!(out.over[0][0][0] && (out.threshold_rmse[0][0] - 0.15).abs() < 1e-6);
+    assert!(out.over[0][0][0] && (out.thresholds[0][0][0][0] - 0.15).abs() < 1e-6);
     // Now the model is right again: the flag stays set until no window is above the clear
     // level (the long window has to forget the bad samples), then two more ticks.
     let mut cleared_at = None;
@@ -278,4 +280,32 @@ fn parameters_are_validated() {
     assert_eq!(bad(|p| p.min_counted_ticks = 11), "min_counted_ticks");
     assert_eq!(bad(|p| p.gammas[0] = 1.0), "gammas");
     assert_eq!(bad(|p| p.gammas = [0.5, 0.2, 0.9]), "gammas");
+}
+
+#[test]
+fn a_closed_loop_reference_judges_rmse_bias_and_td_error() {
+    // References: RMSE 1 (never exceeded here), |bias| 0.1, mean |TD| 1; factor 1.5. A model
+    // 0.3 too low everywhere has RMSE 0.3 and bias −0.3, |bias| > 0.15: set by the bias alone.
+    let mut slots = front_only(f64::NAN);
+    slots[0].closed_loop = [[WindowReference {
+        rmse: 1.0,
+        abs_bias: 0.1,
+        mean_abs_td_error: 1.0,
+    }; NUM_WINDOWS]; NUM_HORIZONS];
+    let mut q = QualityMonitor::new(params(5, 20), slots).unwrap();
+    let mut out = QualityOutput::default();
+    let mut first_set = None;
+    for k in 0..40 {
+        q.process(&input([0.7; 3], 1.0, 10.0), &mut out);
+        if out.unreliable && first_set.is_none() {
+            first_set = Some(k);
+        }
+    }
+    assert_eq!(first_set, Some(3));
+    let t = out.thresholds[0][0][0];
+    assert!((t[0] - 1.5).abs() < 1e-6 && (t[1] - 0.15).abs() < 1e-6 && (t[2] - 1.5).abs() < 1e-6);
+    let f = out.figures[0][0][0];
+    assert!(f.rmse < 1.5 && f.mean_abs_td_error < 1.5 && f.bias < -0.15);
+    // Without a card RMSE or a reference, a window takes no part.
+    assert!(out.thresholds[1][0][0].iter().all(|t| t.is_nan()));
 }

@@ -26,6 +26,11 @@ pub struct QualityConfig {
     pub factor_rear: f64,
     /// The same for the speed model.
     pub factor_speed: f64,
+    /// Where a model card carries a closed-loop reference for a window (`gvf-tools quality
+    /// --calibrate`), that window sets the flag when its RMSE, |bias| or mean |TD error|
+    /// exceeds this × the reference's, and the card's held-out RMSE and `factor_*` are not
+    /// used for it.
+    pub closed_loop_factor: f64,
     /// The flag clears once every window stays below this fraction of its threshold for
     /// `clear_hold_s`, in (0, 1].
     pub clear_fraction: f64,
@@ -63,6 +68,7 @@ impl Default for QualityConfig {
             factor_front: 12.0,
             factor_rear: 9.0,
             factor_speed: 3.0,
+            closed_loop_factor: 1.5,
             clear_fraction: 0.67,
             rmse_floor: 0.02,
             min_counted_ticks: 100,
@@ -93,6 +99,7 @@ impl QualityConfig {
             ],
             spread_mps: (self.spread_sigmas * f64::from(target_sigma_mps)) as f32,
             factor: [self.factor_front, self.factor_rear, self.factor_speed],
+            closed_loop_factor: self.closed_loop_factor,
             clear_fraction: self.clear_fraction,
             rmse_floor: self.rmse_floor,
             min_counted_ticks: self.min_counted_ticks,
@@ -193,11 +200,12 @@ mod tests {
     #[test]
     fn every_key_is_range_checked() {
         type Case = (fn(&mut QualityConfig), &'static str);
-        let cases: [Case; 12] = [
+        let cases: [Case; 13] = [
             (|c| c.short_window_s = 0.0, "short_window_s"),
             (|c| c.long_window_s = 5.0, "long_window_s"),
             (|c| c.long_window_s = f64::NAN, "long_window_s"),
             (|c| c.factor_front = -1.0, "factor_front"),
+            (|c| c.closed_loop_factor = 0.0, "closed_loop_factor"),
             (|c| c.clear_fraction = 1.5, "clear_fraction"),
             (|c| c.rmse_floor = f64::INFINITY, "rmse_floor"),
             (|c| c.min_counted_ticks = 0, "min_counted_ticks"),

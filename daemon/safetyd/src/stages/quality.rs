@@ -2,10 +2,12 @@
 //! each tick's predictions and cumulants and fills `gvf_quality_t` on its period; the pipeline
 //! reads the flag for `safety_state_t` and the fallback controller.
 
+use gvf_core::control::ParamError;
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::model_card::ModelCard;
 use gvf_core::quality::{
-    horizon_ticks, ModelSlot, QualityInput, QualityMonitor, QualityOutput, NUM_MODELS, NUM_WINDOWS,
+    closed_loop_key, horizon_ticks, ModelSlot, QualityInput, QualityMonitor, QualityOutput,
+    WindowReference, NUM_MODELS, NUM_WINDOWS, STATISTICS,
 };
 use gvf_core::GAMMAS;
 use msg_types::GvfQuality;
@@ -20,6 +22,37 @@ pub fn card_rmse(card: &ModelCard, gamma: f32) -> f64 {
         .get(&format!("eval.all.gamma_{gamma}.rmse"))
         .copied()
         .unwrap_or(f64::NAN)
+}
+
+/// The card's closed-loop reference for a window of `window_s` per horizon
+/// (`quality.closed_loop.gamma_G.window_Ws.STAT`, written by `gvf-tools quality --calibrate`):
+/// all `NONE` when the card has none for that window; an error (the key and what is wrong with
+/// it) when it has some but not all of them, or one is not finite and > 0.
+pub fn closed_loop_reference(
+    card: &ModelCard,
+    window_s: f32,
+) -> Result<[WindowReference; NUM_HORIZONS], String> {
+    let keys = GAMMAS.map(|g| STATISTICS.map(|stat| closed_loop_key(g, window_s, stat)));
+    if !keys.iter().flatten().any(|k| card.metrics.contains_key(k)) {
+        return Ok([WindowReference::NONE; NUM_HORIZONS]);
+    }
+    let mut out = [WindowReference::NONE; NUM_HORIZONS];
+    for (h, keys) in keys.iter().enumerate() {
+        let mut values = [f64::NAN; 3];
+        for (v, key) in values.iter_mut().zip(keys) {
+            *v = match card.metrics.get(key) {
+                Some(&x) if x.is_finite() && x > 0.0 => x,
+                Some(x) => return Err(format!("metrics.{key} = {x} must be finite and > 0")),
+                None => {
+                    return Err(format!(
+                        "metrics.{key} is missing (the card has other closed-loop figures for the {window_s} s window)"
+                    ))
+                }
+            };
+        }
+        out[h] = WindowReference::from_values(values);
+    }
+    Ok(out)
 }
 
 const CUMULANT_CODES: [i8; NUM_MODELS] = [
@@ -43,25 +76,44 @@ pub struct QualityStage {
 impl QualityStage {
     /// A stage for `config` and the loaded `models` (their cards give the held-out RMSE and
     /// the target policy's σ).
-    pub fn new(config: &Config, models: &Models) -> Result<Self, gvf_core::control::ParamError> {
+    pub fn new(config: &Config, models: &Models) -> Result<Self, ParamError> {
         let q = &config.quality;
-        let slot = |card: Option<&ModelCard>| match card {
-            Some(c) => ModelSlot {
-                present: true,
-                card_rmse: GAMMAS.map(|g| card_rmse(c, g)),
-            },
-            None => ModelSlot::default(),
-        };
-        let slots = [
-            slot(Some(models.front.card())),
-            slot(Some(models.rear.card())),
-            slot(models.speed.as_ref().map(|m| m.card())),
-        ];
         let sigma = models.front.card().target_policy.sigma_mps;
         let params = q.params(config.period_s(), sigma);
         let window_s = params
             .window_ticks
             .map(|t| (t as f64 * config.period_s()) as f32);
+        let slot =
+            |card: Option<&ModelCard>, field: &'static str| -> Result<ModelSlot, ParamError> {
+                let Some(c) = card else {
+                    return Ok(ModelSlot::default());
+                };
+                let mut slot = ModelSlot {
+                    present: true,
+                    card_rmse: GAMMAS.map(|g| card_rmse(c, g)),
+                    ..ModelSlot::default()
+                };
+                let path = match field {
+                    "models.front_card" => &config.models.front_card,
+                    "models.rear_card" => &config.models.rear_card,
+                    _ => &config.models.speed_card,
+                };
+                for (w, &len) in window_s.iter().enumerate() {
+                    let r = closed_loop_reference(c, len).map_err(|reason| ParamError {
+                        field,
+                        reason: format!("{}: {reason}", path.display()),
+                    })?;
+                    for (h, r) in r.into_iter().enumerate() {
+                        slot.closed_loop[h][w] = r;
+                    }
+                }
+                Ok(slot)
+            };
+        let slots = [
+            slot(Some(models.front.card()), "models.front_card")?,
+            slot(Some(models.rear.card()), "models.rear_card")?,
+            slot(models.speed.as_ref().map(|m| m.card()), "models.speed_card")?,
+        ];
         let monitor = QualityMonitor::new(params, slots)?;
         let rows = slots.iter().filter(|s| s.present).count() * NUM_HORIZONS * NUM_WINDOWS;
         let mut msg = GvfQuality {
@@ -103,6 +155,8 @@ impl QualityStage {
         msg.mean_abs_td_error = vec![f32::NAN; rows];
         msg.card_rmse = vec![f32::NAN; rows];
         msg.threshold_rmse = vec![f32::NAN; rows];
+        msg.threshold_abs_bias = vec![f32::NAN; rows];
+        msg.threshold_mean_abs_td_error = vec![f32::NAN; rows];
         msg.over_threshold = vec![0; rows];
         Ok(Self {
             monitor,
@@ -159,7 +213,10 @@ impl QualityStage {
                     m.bias[r] = f.bias;
                     m.mean_abs_td_error[r] = f.mean_abs_td_error;
                     m.card_rmse[r] = s.card_rmse[h] as f32;
-                    m.threshold_rmse[r] = out.threshold_rmse[mi][h];
+                    let [t_rmse, t_bias, t_td] = out.thresholds[mi][h][w];
+                    m.threshold_rmse[r] = t_rmse;
+                    m.threshold_abs_bias[r] = t_bias;
+                    m.threshold_mean_abs_td_error[r] = t_td;
                     m.over_threshold[r] = out.over[mi][h][w] as i8;
                     r += 1;
                 }

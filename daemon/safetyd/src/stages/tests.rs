@@ -729,6 +729,80 @@ fn a_wrong_model_sets_the_unreliable_bit_and_the_fallback_commands() {
     assert_eq!(q.cumulant[12], GvfQuality::CUMULANT_SPEED);
 }
 
+/// Write closed-loop reference figures (what `gvf-tools quality --calibrate` records) for the
+/// 10 s window into a card, leaving out `skip`.
+fn set_closed_loop(card: &Path, value: f64, skip: Option<&str>) {
+    let mut c: gvf_core::model_card::ModelCard =
+        serde_json::from_str(&std::fs::read_to_string(card).unwrap()).unwrap();
+    for g in GAMMAS {
+        for stat in gvf_core::quality::STATISTICS {
+            let key = gvf_core::quality::closed_loop_key(g, 10.0, stat);
+            if Some(key.as_str()) != skip {
+                c.metrics.insert(key, value);
+            }
+        }
+    }
+    std::fs::write(card, serde_json::to_string_pretty(&c).unwrap()).unwrap();
+}
+
+#[test]
+fn a_closed_loop_reference_replaces_the_card_rmse_for_its_window() {
+    let mut config = config_with_models("qualcl", Logit::Bias(5.0));
+    set_card_rmse(&config.models.front_card, 0.05);
+    set_closed_loop(&config.models.front_card, 0.2, None);
+    config.quality.closed_loop_factor = 2.0;
+    let mut rig = Rig::new(config);
+    let close = World {
+        front_range_m: Some(8.0),
+        ..World::default()
+    };
+    let outs: Vec<TickOutputs> = (0..200).map(|_| rig.tick(close)).collect();
+    let q = GvfQuality::decode(
+        &rig.sink
+            .messages
+            .iter()
+            .rev()
+            .find(|m| m.channel == "GVF_QUALITY")
+            .unwrap()
+            .data,
+    )
+    .unwrap();
+    // Row 0 (front, γ = 0.95, 10 s): 2 × the closed-loop figures; row 1 (60 s): no
+    // closed-loop figure, so 12 × the card's RMSE and only the RMSE.
+    assert!((q.threshold_rmse[0] - 0.4).abs() < 1e-6, "{q:?}");
+    assert!((q.threshold_abs_bias[0] - 0.4).abs() < 1e-6);
+    assert!((q.threshold_mean_abs_td_error[0] - 0.4).abs() < 1e-6);
+    assert!((q.threshold_rmse[1] - 0.6).abs() < 1e-6);
+    assert!(q.threshold_abs_bias[1].is_nan() && q.threshold_mean_abs_td_error[1].is_nan());
+    // The wrong model is still caught.
+    assert!(
+        outs.last().unwrap().safety.status_flags & SafetyState::STATUS_PREDICTIONS_UNRELIABLE != 0
+    );
+
+    // An incomplete or non-positive reference is refused at start-up, naming card and key.
+    for (value, skip) in [
+        (
+            0.2,
+            Some("quality.closed_loop.gamma_0.975.window_10s.abs_bias"),
+        ),
+        (0.0, None),
+    ] {
+        let config = config_with_models("qualclbad", Logit::Bias(5.0));
+        set_closed_loop(&config.models.front_card, value, skip);
+        let (env, _) = init_onnxruntime(None).expect("ONNX Runtime (run scripts/setup.sh)");
+        let models = Models::load(&env, &config).expect("test models load");
+        let Err(err) = Pipeline::new(&config, models) else {
+            panic!("an invalid closed-loop reference was accepted");
+        };
+        let text = err.to_string();
+        assert_eq!(err.field, "models.front_card");
+        assert!(
+            text.contains("front.card.json") && text.contains("quality.closed_loop.gamma_0."),
+            "{text}"
+        );
+    }
+}
+
 #[test]
 fn without_the_fallback_the_bit_is_only_reported() {
     let (_, outs) = run_against_a_wrong_model(false);

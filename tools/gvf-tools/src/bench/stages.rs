@@ -13,7 +13,9 @@ use gvf_core::control::{
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::features::{EgoInput, FeatureBuilder, Features};
 use gvf_core::pass::PointPass;
-use gvf_core::quality::{ModelSlot, QualityInput, QualityMonitor, QualityOutput};
+use gvf_core::quality::{
+    ModelSlot, QualityInput, QualityMonitor, QualityOutput, WindowReference, NUM_WINDOWS,
+};
 use gvf_core::{CloudView, Cumulant, Perception, PerceptionPipeline, SensorKind};
 use gvf_safetyd::model::{GvfModel, InferenceEngine};
 use gvf_safetyd::Config;
@@ -624,6 +626,11 @@ fn quality(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
     let slot = ModelSlot {
         present: true,
         card_rmse: [0.05; NUM_HORIZONS],
+        closed_loop: [[WindowReference {
+            rmse: 0.2,
+            abs_bias: 0.1,
+            mean_abs_td_error: 0.01,
+        }; NUM_WINDOWS]; NUM_HORIZONS],
     };
     let mut q = QualityMonitor::new(config.quality.params(config.period_s(), 0.1), [slot; 3])?;
     let mut out = QualityOutput::default();
