@@ -33,6 +33,8 @@ fn main() {
         gammas: GAMMAS,
         window_ticks: [200, 1200],
         spread_mps: 0.3,
+        action_range_mps: [0.0, 35.0],
+        bound_margin_mps: 0.2,
         factor: [12.0, 9.0, 3.0],
         closed_loop_factor: 1.5,
         clear_fraction: 0.67,

@@ -51,6 +51,12 @@ pub struct QualityParams {
     /// of the policy's random walk over `n` steps): a controller that brakes or accelerates
     /// steadily moves little per tick but far from what the policy would do.
     pub spread_mps: f32,
+    /// The target policy's action range (min, max), m/s: its random walk is clamped there.
+    pub action_range_mps: [f32; 2],
+    /// A return counts only if its actions stay `bound_margin_mps · √n` inside the action
+    /// range: near a bound the clamped walk drifts away from it in expectation, which a
+    /// controller holding the bound (standing still, or at the top speed) does not do.
+    pub bound_margin_mps: f32,
     /// Per model (front, rear, speed): without a closed-loop reference, the prediction counts
     /// as unreliable when a window's RMSE exceeds this times the card's held-out RMSE.
     pub factor: [f64; NUM_MODELS],
@@ -83,6 +89,22 @@ impl QualityParams {
             return Err(ParamError::new(
                 "spread_sigmas",
                 format!("spread {} m/s must be finite and >= 0", self.spread_mps),
+            ));
+        }
+        if !(self.bound_margin_mps.is_finite() && self.bound_margin_mps >= 0.0) {
+            return Err(ParamError::new(
+                "bound_sigmas",
+                format!(
+                    "margin {} m/s must be finite and >= 0",
+                    self.bound_margin_mps
+                ),
+            ));
+        }
+        let [lo, hi] = self.action_range_mps;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(ParamError::new(
+                "action_range_mps",
+                format!("[{lo}, {hi}] must be a finite range with min <= max"),
             ));
         }
         for (field, f) in ["factor_front", "factor_rear", "factor_speed"]
@@ -376,6 +398,8 @@ pub struct QualityMonitor {
     actions: Vec<f32>,
     /// Per horizon: the largest range of actions over a return's `n + 1` ticks that counts.
     envelope_mps: [f32; NUM_HORIZONS],
+    /// Per horizon: the range the actions of a counted return must stay in.
+    bounds_mps: [[f32; 2]; NUM_HORIZONS],
     /// Per horizon, this tick: the actions over the maturing return stayed in the envelope.
     in_envelope: [bool; NUM_HORIZONS],
     unreliable: bool,
@@ -448,6 +472,11 @@ impl QualityMonitor {
         let envelope_mps = params
             .gammas
             .map(|g| params.spread_mps * (horizon_ticks(g) as f32).sqrt());
+        let [lo, hi] = params.action_range_mps;
+        let bounds_mps = params.gammas.map(|g| {
+            let m = params.bound_margin_mps * (horizon_ticks(g) as f32).sqrt();
+            [lo + m, hi - m]
+        });
         Ok(Self {
             params,
             models,
@@ -456,6 +485,7 @@ impl QualityMonitor {
             last_off_policy: None,
             actions: vec![f32::NAN; n_max + 1],
             envelope_mps,
+            bounds_mps,
             in_envelope: [false; NUM_HORIZONS],
             unreliable: false,
             clear_run: 0,
@@ -581,7 +611,9 @@ impl QualityMonitor {
             lo = lo.min(a);
             hi = hi.max(a);
             while h_next < NUM_HORIZONS && ns[h_next] as u64 == j {
-                self.in_envelope[h_next] = known && hi - lo <= self.envelope_mps[h_next];
+                let [min, max] = self.bounds_mps[h_next];
+                self.in_envelope[h_next] =
+                    known && hi - lo <= self.envelope_mps[h_next] && lo >= min && hi <= max;
                 h_next += 1;
             }
         }

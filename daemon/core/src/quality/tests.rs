@@ -12,6 +12,8 @@ fn params(short: usize, long: usize) -> QualityParams {
         gammas: G,
         window_ticks: [short, long],
         spread_mps: 0.3,
+        action_range_mps: [0.0, 35.0],
+        bound_margin_mps: 0.0,
         factor: [3.0; NUM_MODELS],
         closed_loop_factor: 1.5,
         clear_fraction: 2.0 / 3.0,
@@ -308,4 +310,23 @@ fn a_closed_loop_reference_judges_rmse_bias_and_td_error() {
     assert!(f.rmse < 1.5 && f.mean_abs_td_error < 1.5 && f.bias < -0.15);
     // Without a card RMSE or a reference, a window takes no part.
     assert!(out.thresholds[1][0][0].iter().all(|t| t.is_nan()));
+}
+
+#[test]
+fn returns_near_the_action_bounds_do_not_count() {
+    // Range [0, 35] m/s, margin 0.5 m/s per √tick: γ = 0.1 (n = 3) needs its actions in
+    // [0.87, 34.13]. Standing still (action 0) counts nothing; 10 m/s counts.
+    let mut p = params(20, 20);
+    p.bound_margin_mps = 0.5;
+    for (action, counted) in [(0.0, false), (0.5, false), (10.0, true), (34.5, false)] {
+        let mut q = QualityMonitor::new(p.clone(), front_only(0.05)).unwrap();
+        let mut out = QualityOutput::default();
+        for _ in 0..10 {
+            q.process(&input([1.0; 3], 1.0, action), &mut out);
+        }
+        let f = out.figures[0][0][0];
+        assert_eq!(f.matured, 7, "{action}");
+        assert_eq!(f.counted == f.matured, counted, "{action}: {f:?}");
+        assert_eq!(f.counted == 0, !counted, "{action}: {f:?}");
+    }
 }

@@ -4,6 +4,7 @@
 //! `gvf_core`'s parameters.
 
 use gvf_core::control::FallbackParams;
+use gvf_core::policy_params::TargetPolicyParams;
 use gvf_core::quality::QualityParams;
 use gvf_core::rss::RssParams;
 use gvf_core::GAMMAS;
@@ -43,6 +44,10 @@ pub struct QualityConfig {
     /// A tick counts as following the target policy when the applied target speed moved by at
     /// most this many of the policy's σ (from the front model's card) since the previous tick.
     pub spread_sigmas: f64,
+    /// A return counts only if its actions stay this many of the policy's σ × √n inside the
+    /// policy's action range (n: the return's ticks): at a bound (standing still, top speed)
+    /// the target policy's clamped walk drifts away, a controller holding it does not.
+    pub bound_sigmas: f64,
     /// Period of `gvf_quality_t`, s (on the tick grid).
     pub publish_period_s: f64,
     /// While the flag is set, the fallback controller commands (`MODE_FALLBACK`); false: the
@@ -68,12 +73,13 @@ impl Default for QualityConfig {
             factor_front: 12.0,
             factor_rear: 9.0,
             factor_speed: 3.0,
-            closed_loop_factor: 1.5,
+            closed_loop_factor: 2.0,
             clear_fraction: 0.67,
             rmse_floor: 0.02,
             min_counted_ticks: 100,
             clear_hold_s: 5.0,
             spread_sigmas: 3.0,
+            bound_sigmas: 2.0,
             publish_period_s: 1.0,
             fallback: true,
             fallback_margin_m: 5.0,
@@ -88,9 +94,10 @@ fn ticks(seconds: f64, period_s: f64) -> usize {
 }
 
 impl QualityConfig {
-    /// The monitor's parameters at a tick period of `period_s`, for a target policy of
-    /// spread σ `target_sigma_mps`.
-    pub fn params(&self, period_s: f64, target_sigma_mps: f32) -> QualityParams {
+    /// The monitor's parameters at a tick period of `period_s`, for the target policy
+    /// `target` (its σ and action range).
+    pub fn params(&self, period_s: f64, target: &TargetPolicyParams) -> QualityParams {
+        let target_sigma_mps = target.sigma_mps;
         QualityParams {
             gammas: GAMMAS,
             window_ticks: [
@@ -98,6 +105,8 @@ impl QualityConfig {
                 ticks(self.long_window_s, period_s),
             ],
             spread_mps: (self.spread_sigmas * f64::from(target_sigma_mps)) as f32,
+            action_range_mps: [target.min_action_mps, target.max_action_mps],
+            bound_margin_mps: (self.bound_sigmas * f64::from(target_sigma_mps)) as f32,
             factor: [self.factor_front, self.factor_rear, self.factor_speed],
             closed_loop_factor: self.closed_loop_factor,
             clear_fraction: self.clear_fraction,
@@ -140,6 +149,7 @@ impl QualityConfig {
             ("quality.long_window_s", self.long_window_s, 1.0, 3600.0),
             ("quality.clear_hold_s", self.clear_hold_s, 0.0, 3600.0),
             ("quality.spread_sigmas", self.spread_sigmas, 0.0, 100.0),
+            ("quality.bound_sigmas", self.bound_sigmas, 0.0, 100.0),
             (
                 "quality.publish_period_s",
                 self.publish_period_s,
@@ -160,8 +170,9 @@ impl QualityConfig {
                 ),
             );
         }
-        // σ = 1 here: the spread is checked above, the rest does not depend on it.
-        self.params(period_s, 1.0)
+        // The default target policy here: the spread and margin are checked above, the rest
+        // does not depend on it (the cards' policies are checked when they load).
+        self.params(period_s, &TargetPolicyParams::default())
             .validate()
             .or_else(|e| Invalid::field(&format!("quality.{}", e.field), e.reason))?;
         self.fallback_params(rss, v_target_mps, period_s)
@@ -190,7 +201,13 @@ mod tests {
     fn defaults_validate_and_convert_to_ticks() {
         let c = QualityConfig::default();
         check(&c).unwrap();
-        let p = c.params(0.05, 0.1);
+        let p = c.params(
+            0.05,
+            &TargetPolicyParams {
+                sigma_mps: 0.1,
+                ..TargetPolicyParams::default()
+            },
+        );
         assert_eq!(p.window_ticks, [200, 1200]);
         assert_eq!(p.clear_hold_ticks, 100);
         assert!((p.spread_mps - 0.3).abs() < 1e-6);
@@ -200,7 +217,7 @@ mod tests {
     #[test]
     fn every_key_is_range_checked() {
         type Case = (fn(&mut QualityConfig), &'static str);
-        let cases: [Case; 13] = [
+        let cases: [Case; 14] = [
             (|c| c.short_window_s = 0.0, "short_window_s"),
             (|c| c.long_window_s = 5.0, "long_window_s"),
             (|c| c.long_window_s = f64::NAN, "long_window_s"),
@@ -211,6 +228,7 @@ mod tests {
             (|c| c.min_counted_ticks = 0, "min_counted_ticks"),
             (|c| c.min_counted_ticks = 201, "min_counted_ticks"),
             (|c| c.spread_sigmas = -1.0, "spread_sigmas"),
+            (|c| c.bound_sigmas = f64::NAN, "bound_sigmas"),
             (|c| c.publish_period_s = 0.0, "publish_period_s"),
             (|c| c.fallback_decel_mps2 = 0.0, "fallback_decel_mps2"),
             (|c| c.fallback_margin_m = -2.0, "fallback_margin_m"),

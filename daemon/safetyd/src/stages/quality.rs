@@ -78,8 +78,7 @@ impl QualityStage {
     /// the target policy's σ).
     pub fn new(config: &Config, models: &Models) -> Result<Self, ParamError> {
         let q = &config.quality;
-        let sigma = models.front.card().target_policy.sigma_mps;
-        let params = q.params(config.period_s(), sigma);
+        let params = q.params(config.period_s(), &models.front.card().target_policy);
         let window_s = params
             .window_ticks
             .map(|t| (t as f64 * config.period_s()) as f32);

@@ -632,7 +632,11 @@ fn quality(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
             mean_abs_td_error: 0.01,
         }; NUM_WINDOWS]; NUM_HORIZONS],
     };
-    let mut q = QualityMonitor::new(config.quality.params(config.period_s(), 0.1), [slot; 3])?;
+    let target = gvf_core::policy_params::TargetPolicyParams {
+        sigma_mps: 0.1,
+        ..Default::default()
+    };
+    let mut q = QualityMonitor::new(config.quality.params(config.period_s(), &target), [slot; 3])?;
     let mut out = QualityOutput::default();
     let mut h = ns_histogram();
     let mut k = 0usize;
@@ -647,7 +651,12 @@ fn quality(config: &Config, reps: usize, stages: &mut Vec<StageResult>) -> Resul
         }
     };
     // Fill the long window first: the steady state has every sum and ring in use.
-    for _ in 0..config.quality.params(config.period_s(), 0.1).window_ticks[1] + 300 {
+    for _ in 0..config
+        .quality
+        .params(config.period_s(), &target)
+        .window_ticks[1]
+        + 300
+    {
         q.process(&next(k), &mut out);
         k += 1;
     }
