@@ -1,11 +1,9 @@
 //! The worlds `gvf-tools quality` drives in: the training distribution (`random` traffic) and
-//! the three shifts the monitor must catch, as simulator parameters over it.
+//! the three shifts the monitor must catch, as simulator parameters over it, each switched on
+//! part-way through the episode.
 
 use anyhow::Result;
 use gvf_sim::ScenarioSpec;
-
-/// When the hard-braking lead first brakes, s.
-const HARD_BRAKE_AT_S: f64 = 20.0;
 
 /// A world of the quality check.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -16,7 +14,7 @@ pub enum ShiftedWorld {
     SlowSpeedControl,
     /// The front radar sits 0.5 m higher and pitched 3° down; the daemon is not told.
     MovedFrontSensor,
-    /// The lead brakes at 12 m/s² (training: 2–9), first at 20 s.
+    /// The lead brakes at 12 m/s² (training: 2–9).
     HardBrakingLead,
 }
 
@@ -39,43 +37,37 @@ impl ShiftedWorld {
         }
     }
 
-    /// The simulator parameters, in words.
+    /// The simulator parameters, in words (`T`: the shift's start).
     pub fn description(self) -> &'static str {
         match self {
             ShiftedWorld::Nominal => "`random`, as in training",
             ShiftedWorld::SlowSpeedControl => {
-                "`random` with `ego_lag_tau_s=2.1` (3.5 × the trained 0.6 s), from the start"
+                "`random` with `ego_lag_tau_s=2.1` (3.5 × the trained 0.6 s) from `shift_start_s=T`"
             }
             ShiftedWorld::MovedFrontSensor => {
-                "`random` with `front_sensor_raise_m=0.5 front_sensor_pitch_down_deg=3`, the daemon keeps its extrinsics, from the start"
+                "`random` with `front_sensor_raise_m=0.5 front_sensor_pitch_down_deg=3` from `shift_start_s=T`, the daemon keeps its extrinsics"
             }
             ShiftedWorld::HardBrakingLead => {
-                "`random` with `lead_present=1 lead_decel_mps2=12 lead_brake_time_s=20`: the lead's hard brakes at 12 m/s², the first at 20 s"
+                "`random` with `lead_present=1 lead_decel_mps2=12 lead_brake_time_s=T`: the lead's hard brake to a stop at 12 m/s²"
             }
         }
     }
 
-    /// When the shift starts, s from the episode start.
-    pub fn shift_start_s(self) -> f64 {
-        match self {
-            ShiftedWorld::HardBrakingLead => HARD_BRAKE_AT_S,
-            _ => 0.0,
-        }
-    }
-
-    /// The scenario.
-    pub fn spec(self) -> Result<ScenarioSpec> {
-        let overrides: &[(&str, &str)] = match self {
-            ShiftedWorld::Nominal => &[],
-            ShiftedWorld::SlowSpeedControl => &[("ego_lag_tau_s", "2.1")],
-            ShiftedWorld::MovedFrontSensor => &[
+    /// The scenario, its shift starting `shift_start_s` after the episode's start.
+    pub fn spec(self, shift_start_s: f64) -> Result<ScenarioSpec> {
+        let t = shift_start_s.to_string();
+        let overrides: Vec<(&str, &str)> = match self {
+            ShiftedWorld::Nominal => vec![],
+            ShiftedWorld::SlowSpeedControl => vec![("ego_lag_tau_s", "2.1"), ("shift_start_s", &t)],
+            ShiftedWorld::MovedFrontSensor => vec![
                 ("front_sensor_raise_m", "0.5"),
                 ("front_sensor_pitch_down_deg", "3"),
+                ("shift_start_s", &t),
             ],
-            ShiftedWorld::HardBrakingLead => &[
+            ShiftedWorld::HardBrakingLead => vec![
                 ("lead_present", "1"),
                 ("lead_decel_mps2", "12"),
-                ("lead_brake_time_s", "20"),
+                ("lead_brake_time_s", &t),
             ],
         };
         let mut spec = ScenarioSpec::named("random")?;
