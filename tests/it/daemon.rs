@@ -980,10 +980,13 @@ fn the_quality_monitor_agrees_with_eval_predictions_on_a_replayed_log() {
     eprintln!("quality agreement with {which}");
     // One long window over the whole episode. The simulator's `target-policy` driver walks
     // with the default σ of 0.5 m/s per step, not the cards' 0.1: a spread wide enough for it
-    // counts its ticks (both sides then score the same predictions against the same returns).
+    // counts its ticks (both sides then score the same predictions against the same returns),
+    // and since the ego is driven by the target policy itself, returns near its action bounds
+    // count too.
     let mut c = config_with(&cards);
     c.quality.long_window_s = 3600.0;
     c.quality.spread_sigmas = 30.0;
+    c.quality.bound_sigmas = 0.0;
     let config = dir.join("gvf.toml");
     std::fs::write(&config, c.to_toml()).unwrap();
     let input = dir.join("pi.lcmlog");
