@@ -40,6 +40,9 @@ pub struct QualityArgs {
     /// When the shifted worlds' shift starts, s from the episode's start.
     #[arg(long, default_value_t = 30.0)]
     pub shift_start_s: f64,
+    /// The slow-speed-control world's speed-control lag, s (training: 0.6).
+    #[arg(long, default_value_t = 2.1)]
+    pub slow_lag_tau_s: f64,
     /// Run the nominal world for `--hours` with the fallback off and write its windows'
     /// largest RMSE, |bias| and mean |TD error| per model, gamma and window into the model
     /// cards the config names (`quality.closed_loop.*`): the daemon's closed-loop reference.
@@ -279,7 +282,12 @@ fn rows_table(rows: &[RowMax]) -> String {
 }
 
 /// The report's section for one world.
-fn section(world: ShiftedWorld, shift_start_s: f64, results: &[EpisodeResult]) -> String {
+fn section(
+    world: ShiftedWorld,
+    shift_start_s: f64,
+    args: &QualityArgs,
+    results: &[EpisodeResult],
+) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
     let hours: f64 = results.iter().map(|r| r.duration_s).sum::<f64>() / 3600.0;
@@ -292,6 +300,7 @@ fn section(world: ShiftedWorld, shift_start_s: f64, results: &[EpisodeResult]) -
         world
             .description()
             .replace("=T", &format!("={shift_start_s}"))
+            .replace("=L", &format!("={}", args.slow_lag_tau_s))
     );
     let _ = writeln!(
         s,
@@ -469,7 +478,7 @@ pub fn run(args: &QualityArgs) -> Result<()> {
             .map_or("built-in".to_string(), |c| c.display().to_string())
     );
     for world in worlds {
-        let spec = world.spec(args.shift_start_s)?;
+        let spec = world.spec(args.shift_start_s, args.slow_lag_tau_s)?;
         let shift_start_s = if world == ShiftedWorld::Nominal {
             0.0
         } else {
@@ -509,7 +518,7 @@ pub fn run(args: &QualityArgs) -> Result<()> {
             );
             results.push(r);
         }
-        report.push_str(&section(world, shift_start_s, &results));
+        report.push_str(&section(world, shift_start_s, args, &results));
         report.push('\n');
         if args.calibrate {
             let mut rows: Vec<RowMax> = Vec::new();

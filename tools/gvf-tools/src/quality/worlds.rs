@@ -10,7 +10,7 @@ use gvf_sim::ScenarioSpec;
 pub enum ShiftedWorld {
     /// The training distribution.
     Nominal,
-    /// The ego's speed-control layer responds 3.5× more slowly than in training.
+    /// The ego's speed-control layer responds more slowly than in training (by default 3.5×).
     SlowSpeedControl,
     /// The front radar sits 0.5 m higher and pitched 3° down; the daemon is not told.
     MovedFrontSensor,
@@ -37,12 +37,12 @@ impl ShiftedWorld {
         }
     }
 
-    /// The simulator parameters, in words (`T`: the shift's start).
+    /// The simulator parameters, in words (`T`: the shift's start, `L`: the slow lag).
     pub fn description(self) -> &'static str {
         match self {
             ShiftedWorld::Nominal => "`random`, as in training",
             ShiftedWorld::SlowSpeedControl => {
-                "`random` with `ego_lag_tau_s=2.1` (3.5 × the trained 0.6 s) from `shift_start_s=T`"
+                "`random` with `ego_lag_tau_s=L` (trained: 0.6 s) from `shift_start_s=T`"
             }
             ShiftedWorld::MovedFrontSensor => {
                 "`random` with `front_sensor_raise_m=0.5 front_sensor_pitch_down_deg=3` from `shift_start_s=T`, the daemon keeps its extrinsics"
@@ -53,12 +53,14 @@ impl ShiftedWorld {
         }
     }
 
-    /// The scenario, its shift starting `shift_start_s` after the episode's start.
-    pub fn spec(self, shift_start_s: f64) -> Result<ScenarioSpec> {
+    /// The scenario, its shift starting `shift_start_s` after the episode's start (the slow
+    /// speed-control layer's lag `slow_lag_tau_s`).
+    pub fn spec(self, shift_start_s: f64, slow_lag_tau_s: f64) -> Result<ScenarioSpec> {
         let t = shift_start_s.to_string();
+        let lag = slow_lag_tau_s.to_string();
         let overrides: Vec<(&str, &str)> = match self {
             ShiftedWorld::Nominal => vec![],
-            ShiftedWorld::SlowSpeedControl => vec![("ego_lag_tau_s", "2.1"), ("shift_start_s", &t)],
+            ShiftedWorld::SlowSpeedControl => vec![("ego_lag_tau_s", &lag), ("shift_start_s", &t)],
             ShiftedWorld::MovedFrontSensor => vec![
                 ("front_sensor_raise_m", "0.5"),
                 ("front_sensor_pitch_down_deg", "3"),
