@@ -74,8 +74,9 @@ pub struct QualityStage {
 }
 
 impl QualityStage {
-    /// A stage for `config` and the loaded `models` (their cards give the held-out RMSE and
-    /// the target policy's σ).
+    /// A stage for `config` and the loaded `models` (their cards give the held-out RMSE, the
+    /// closed-loop reference and the target policy's σ and action range); an invalid
+    /// closed-loop reference is refused naming the card's config key, its path and the metric.
     pub fn new(config: &Config, models: &Models) -> Result<Self, ParamError> {
         let q = &config.quality;
         let params = q.params(config.period_s(), &models.front.card().target_policy);
