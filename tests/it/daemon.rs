@@ -1070,3 +1070,90 @@ fn the_quality_monitor_agrees_with_eval_predictions_on_a_replayed_log() {
         }
     }
 }
+
+/// `gvf-tools quality --calibrate` writes every model's closed-loop reference (three γ × two
+/// windows × RMSE, |bias|, mean |TD error|, plus where it came from) into the cards the config
+/// names; the daemon's pipeline then judges against it, and a card whose reference is broken
+/// is refused at start-up naming the card and the key.
+#[test]
+fn calibration_writes_a_reference_the_daemon_loads_and_checks() {
+    use gvf_core::quality::{closed_loop_key, STATISTICS};
+
+    let dir = TempDir::new("daemon-calibrate");
+    let models = dir.join("models");
+    std::fs::create_dir_all(&models).unwrap();
+    let (cards, which) = model_cards(&dir.join("built"));
+    let cards = cards.map(|c| {
+        for f in [c.clone(), c.with_file_name(card_onnx(&c))] {
+            std::fs::copy(&f, models.join(f.file_name().unwrap())).unwrap();
+        }
+        models.join(c.file_name().unwrap())
+    });
+    eprintln!("calibration with {which}");
+    let config = dir.join("gvf.toml");
+    write_config(&config, &cards, "");
+    let quality = |args: &[&str]| {
+        let mut c = Command::new(workspace_bin("gvf-tools"));
+        c.arg("quality").arg("--config").arg(&config).args(args);
+        let out = run_with_timeout(c, Duration::from_secs(600));
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, out, err) = quality(&[
+        "--calibrate",
+        "--world",
+        "nominal",
+        "--hours",
+        "0.3",
+        "--seed",
+        "7",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("Closed-loop reference written to"), "{out}");
+    for card in &cards {
+        let c: ModelCard = serde_json::from_str(&std::fs::read_to_string(card).unwrap()).unwrap();
+        for g in GAMMAS {
+            for w in [10.0, 60.0] {
+                for stat in STATISTICS {
+                    let key = closed_loop_key(g, w, stat);
+                    let v = c.metrics.get(&key).copied();
+                    assert!(
+                        v.is_some_and(|v| v > 0.0),
+                        "{}: {key} = {v:?}",
+                        card.display()
+                    );
+                }
+            }
+        }
+        assert_eq!(c.metrics["quality.closed_loop.seed"], 7.0);
+        assert!(c.metrics["quality.closed_loop.hours"] >= 0.3);
+    }
+    // The calibration's own traffic against its reference (the largest published windows,
+    // the threshold twice that): the flag is never set.
+    let (code, out, err) = quality(&["--world", "nominal", "--hours", "0.3", "--seed", "7"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("flag set 0 times"), "{out}");
+    // A broken reference: refused, naming the card's key, its file and the metric.
+    let mut c: ModelCard =
+        serde_json::from_str(&std::fs::read_to_string(&cards[1]).unwrap()).unwrap();
+    let key = closed_loop_key(GAMMAS[1], 60.0, "abs_bias");
+    c.metrics.remove(&key);
+    std::fs::write(&cards[1], serde_json::to_string_pretty(&c).unwrap()).unwrap();
+    let (code, _, err) = quality(&["--world", "nominal", "--hours", "0.01"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("models.rear_card")
+            && err.contains(&*cards[1].file_name().unwrap().to_string_lossy())
+            && err.contains(&key),
+        "{err}"
+    );
+}
+
+/// The ONNX file a card names.
+fn card_onnx(card: &Path) -> String {
+    let c: ModelCard = serde_json::from_str(&std::fs::read_to_string(card).unwrap()).unwrap();
+    c.onnx_file
+}
