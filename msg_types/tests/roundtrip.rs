@@ -153,6 +153,7 @@ fn consts_are_generated() {
     assert_eq!(SafetyState::STATUS_RECOVERING, 64);
     assert_eq!(SafetyState::STATUS_PREDICTIONS_UNRELIABLE, 128);
     assert_eq!(AccCommand::MODE_FALLBACK, 4);
+    assert_eq!(AccCommand::MODE_REAR_AWARE, 5);
     assert_eq!(GvfQuality::CUMULANT_SPEED, 2);
     assert_eq!(RearAlert::LEVEL_DANGER, 2);
 }

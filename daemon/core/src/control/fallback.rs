@@ -10,7 +10,7 @@
 //! v_allowed = max { v ≥ 0 : d_min(v) ≤ gap − margin }
 //! ```
 
-use super::{tick_dt_s, ParamError};
+use super::{check_ranges, tick_dt_s, ParamError};
 use crate::rss::RssParams;
 
 /// Parameters of [`FallbackController`].
@@ -33,31 +33,21 @@ pub struct FallbackParams {
 impl FallbackParams {
     /// Checks the rates, margin, set speed and the RSS braking parameters.
     pub fn validate(&self) -> Result<(), ParamError> {
-        for (name, v) in [
-            ("decel_mps2", self.decel_mps2),
-            ("accel_mps2", self.accel_mps2),
-            ("v_target_mps", self.v_target_mps),
-            ("nominal_dt_s", self.nominal_dt_s),
-            ("min_brake_mps2", f64::from(self.rss.min_brake_mps2)),
-            ("max_brake_mps2", f64::from(self.rss.max_brake_mps2)),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ParamError::new(name, format!("{v} must be finite and > 0")));
-            }
-        }
-        for (name, v) in [
-            ("margin_m", self.margin_m),
-            ("response_time_s", f64::from(self.rss.response_time_s)),
-            ("max_accel_mps2", f64::from(self.rss.max_accel_mps2)),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(ParamError::new(
-                    name,
-                    format!("{v} must be finite and >= 0"),
-                ));
-            }
-        }
-        Ok(())
+        check_ranges(
+            &[
+                ("decel_mps2", self.decel_mps2),
+                ("accel_mps2", self.accel_mps2),
+                ("v_target_mps", self.v_target_mps),
+                ("nominal_dt_s", self.nominal_dt_s),
+                ("min_brake_mps2", f64::from(self.rss.min_brake_mps2)),
+                ("max_brake_mps2", f64::from(self.rss.max_brake_mps2)),
+            ],
+            &[
+                ("margin_m", self.margin_m),
+                ("response_time_s", f64::from(self.rss.response_time_s)),
+                ("max_accel_mps2", f64::from(self.rss.max_accel_mps2)),
+            ],
+        )
     }
 }
 

@@ -4,6 +4,9 @@
 //! with the tick time injected by the caller, so the same inputs always give the same outputs.
 //! - [`rule_controller`]: the paper's rule-based target-speed controller (Graves et al. 2019, Alg. 3).
 //! - [`rear_alert`]: caution / danger rear-collision alert with hysteresis and a minimum hold time.
+//! - [`rear_aware`]: the controller's rear-aware mode: while the rear alert is raised, the
+//!   candidate target speed at or above the rule's command with the best rear prediction that
+//!   keeps the front prediction at or above β1 and the speed within an RSS gap bound.
 //! - [`supervisor`]: the fail-safe supervisor (stale sensors, missing ego state, model faults).
 //! - [`fallback`]: the conservative controller (RSS distance to the tracked lead, no learned
 //!   prediction) used while the predictions are flagged unreliable.
@@ -11,6 +14,7 @@
 
 pub mod fallback;
 pub mod rear_alert;
+pub mod rear_aware;
 pub mod rule_controller;
 pub mod status;
 pub mod supervisor;
@@ -20,6 +24,10 @@ pub use fallback::{
 };
 pub use rear_alert::{
     AlertLevel, AlertRule, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams,
+};
+pub use rear_aware::{
+    CandidateError, CandidateEvaluator, RearAware, RearAwareDecision, RearAwareInput,
+    RearAwareOutput, RearAwareParams,
 };
 pub use rule_controller::{
     ControlMode, ControllerInput, ControllerOutput, RuleController, RuleControllerParams,
@@ -43,6 +51,28 @@ impl ParamError {
             reason: reason.into(),
         }
     }
+}
+
+/// Checks that each `positive` value is finite and > 0 and each `non_negative` one finite and
+/// ≥ 0, naming the first that is not.
+pub(crate) fn check_ranges(
+    positive: &[(&'static str, f64)],
+    non_negative: &[(&'static str, f64)],
+) -> Result<(), ParamError> {
+    for &(name, v) in positive {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(ParamError::new(name, format!("{v} must be finite and > 0")));
+        }
+    }
+    for &(name, v) in non_negative {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ParamError::new(
+                name,
+                format!("{v} must be finite and >= 0"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Tick interval in seconds between two tick times, for rate-based updates. The first tick (no

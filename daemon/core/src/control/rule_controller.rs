@@ -83,6 +83,9 @@ pub enum ControlMode {
     /// The predictions were flagged unreliable: the fallback controller (RSS distance to the
     /// tracked lead) commanded.
     Fallback,
+    /// The rear alert was raised and the rear-aware mode commanded a target speed above the
+    /// rule's (`control::rear_aware`).
+    RearAware,
 }
 
 /// One tick's input.

@@ -10,6 +10,7 @@ mod error;
 mod load;
 mod models;
 mod quality;
+mod rear_aware;
 mod record;
 mod sensors;
 mod telemetry;
@@ -17,7 +18,7 @@ mod tick;
 
 use std::path::Path;
 
-use gvf_core::control::{RearAlertParams, RuleControllerParams, SupervisorParams};
+use gvf_core::control::{RearAlertParams, RearAwareParams, RuleControllerParams, SupervisorParams};
 use gvf_core::rss::RssParams;
 use gvf_core::{PerceptionParams, GAMMAS};
 use serde::{Deserialize, Serialize};
@@ -29,6 +30,7 @@ pub use error::ConfigError;
 pub use load::{load, print_config, resolved_defaults};
 pub use models::ModelsConfig;
 pub use quality::QualityConfig;
+pub use rear_aware::{RearAwareConfig, RearAwareTrigger};
 pub use record::RecordConfig;
 pub use sensors::{default_sensors, SensorConfig, MAX_SENSOR_ID_BYTES};
 pub use telemetry::TelemetryConfig;
@@ -55,6 +57,8 @@ pub struct Config {
     pub controller: ControllerConfig,
     /// Rear-collision alert.
     pub rear_alert: RearAlertConfig,
+    /// The controller's rear-aware mode.
+    pub rear_aware: RearAwareConfig,
     /// Fail-safe supervisor.
     pub fail_safe: FailSafeConfig,
     /// The online prediction-quality monitor and its fallback controller.
@@ -76,6 +80,7 @@ impl Default for Config {
             models: ModelsConfig::default(),
             controller: ControllerConfig::default(),
             rear_alert: RearAlertConfig::default(),
+            rear_aware: RearAwareConfig::default(),
             fail_safe: FailSafeConfig::default(),
             quality: QualityConfig::default(),
             telemetry: TelemetryConfig::default(),
@@ -151,6 +156,11 @@ impl Config {
         self.rear_alert.params()
     }
 
+    /// The rear-aware mode's parameters.
+    pub fn rear_aware_params(&self) -> RearAwareParams {
+        self.rear_aware.params(self)
+    }
+
     /// The supervisor's parameters.
     pub fn supervisor_params(&self) -> SupervisorParams {
         self.fail_safe.params(self.period_s())
@@ -181,6 +191,7 @@ impl Config {
         self.models.validate()?;
         self.controller.validate(self.period_s())?;
         self.rear_alert.validate()?;
+        self.rear_aware.validate(self)?;
         self.fail_safe.validate()?;
         self.quality
             .validate(self.period_s(), self.rss, self.controller.v_target_mps)?;
@@ -306,6 +317,59 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("rule"), "{e}");
+    }
+
+    #[test]
+    fn rear_aware_is_off_by_default_and_its_keys_are_checked() {
+        let c = Config::default();
+        assert!(!c.rear_aware.enabled);
+        let p = c.rear_aware_params();
+        assert_eq!(p.front_threshold, c.controller.beta1);
+        assert_eq!(p.d_min_m, f64::from(c.perception.zones.d_min_m));
+        assert_eq!(p.rss.max_brake_mps2, c.rss.max_brake_mps2);
+        for (text, field) in [
+            ("candidates = 22", "rear_aware.candidates"),
+            ("candidates = 1", "rear_aware.candidates"),
+            ("span_mps = 0.0", "rear_aware.span_mps"),
+            ("rear_tie = 1.0", "rear_aware.rear_tie"),
+            ("response_time_s = -1.0", "rear_aware.response_time_s"),
+            ("brake_mps2 = 0.0", "rear_aware.brake_mps2"),
+        ] {
+            let c = Config::from_toml(
+                &format!("[rear_aware]\nenabled = true\n{text}\n"),
+                Path::new("x.toml"),
+            )
+            .unwrap();
+            assert_eq!(c.validate().unwrap_err().field, field, "{text}");
+        }
+        let c = Config::from_toml(
+            "[rear_aware]\nenabled = true\ntrigger = \"caution\"\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        c.validate().unwrap();
+        assert_eq!(
+            c.rear_aware_params().trigger,
+            gvf_core::control::AlertLevel::Caution
+        );
+        for bad in ["trigger = \"none\"", "enable = true"] {
+            let e = Config::from_toml(&format!("[rear_aware]\n{bad}\n"), Path::new("/etc/g.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("/etc/g.toml:2"), "{e}");
+        }
+    }
+
+    #[test]
+    fn rear_aware_errors_name_the_file_and_field() {
+        let dir = std::env::temp_dir().join(format!("gvf-cfg-ra-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.toml");
+        std::fs::write(&p, "[rear_aware]\nenabled = true\ncandidates = 40\n").unwrap();
+        let msg = load(Some(&p)).unwrap_err().to_string();
+        assert!(msg.contains("bad.toml:3"), "{msg}");
+        assert!(msg.contains("rear_aware.candidates"), "{msg}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -432,6 +432,45 @@ impl GvfModel {
     }
 }
 
+impl GvfModel {
+    /// Predict all horizons for `rows` feature vectors (row-major `[rows, F]` in `features`) into
+    /// `out` (`[rows, H]`): one batched forward pass with the native engine (each row the same
+    /// bits as alone), one session run per row with ONNX Runtime (its bound tensors are `[1, F]`).
+    /// Non-finite outputs are an error.
+    pub fn predict_batch(
+        &mut self,
+        features: &[f32],
+        rows: usize,
+        out: &mut [f32],
+    ) -> Result<(), PredictError> {
+        let f = self.input.len();
+        if features.len() < rows * f || out.len() < rows * NUM_HORIZONS {
+            return Err(PredictError::Run(format!(
+                "{} features and {} outputs given for {rows} rows of {f} -> {NUM_HORIZONS}",
+                features.len(),
+                out.len()
+            )));
+        }
+        if let Some(mlp) = self.native.as_mut() {
+            mlp.forward(features, rows, out);
+        } else {
+            for (row, o) in features
+                .chunks_exact(f)
+                .zip(out.chunks_exact_mut(NUM_HORIZONS))
+                .take(rows)
+            {
+                let o: &mut [f32; NUM_HORIZONS] = o.try_into().expect("chunks of NUM_HORIZONS");
+                self.predict(row, o)?;
+            }
+        }
+        if out[..rows * NUM_HORIZONS].iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(PredictError::NonFinite)
+        }
+    }
+}
+
 /// Probe row `row` of [`NATIVE_PROBE_ROWS`]: zeros, all +clip, all −clip, alternating ±clip,
 /// then a fixed linear congruential sequence in [−clip, clip] (clip = the features' own clamp),
 /// the same on every start.

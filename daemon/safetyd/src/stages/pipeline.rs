@@ -1,13 +1,13 @@
 //! The tick pipeline ([`Pipeline`]): latch → perception → features → GVF inference → quality
-//! monitor → supervisor and controller (or the fallback) → rear alert → publish, run in order by
-//! [`Pipeline::tick`].
+//! monitor → rear alert → supervisor and controller (or the fallback; the rear-aware mode on the
+//! controller's command) → publish, run in order by [`Pipeline::tick`].
 
 use std::time::Instant;
 
 use gvf_core::control::{
     AlertLevel, ControlMode, ControllerInput, ControllerOutput, FallbackController, FallbackInput,
-    FallbackOutput, RearAlert, RearAlertInput, RearAlertOutput, RuleController, Supervisor,
-    SupervisorInput, SupervisorOutput,
+    FallbackOutput, RearAlert, RearAlertInput, RearAlertOutput, RearAwareDecision, RearAwareInput,
+    RearAwareOutput, RuleController, Supervisor, SupervisorInput, SupervisorOutput,
 };
 use gvf_core::cumulant::{speed_cumulant, speed_from_prediction_mps, NUM_HORIZONS};
 use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
@@ -27,7 +27,7 @@ use crate::model::{GvfModel, ModelError};
 use crate::output::OutputSink;
 use crate::output::{Stage, Telemetry};
 use crate::run::Clock;
-use crate::stages::{Latch, LatchCounts, LatchOutput, QualityStage};
+use crate::stages::{Latch, LatchCounts, LatchOutput, QualityStage, RearAwareStage};
 
 /// What every stage gets: the tick number and the tick time (read once, at the top).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -154,6 +154,9 @@ pub struct Pipeline {
     controller_out: ControllerOutput,
     fallback: FallbackController,
     fallback_out: FallbackOutput,
+    /// The rear-aware mode (`rear_aware.enabled`).
+    rear_aware: Option<RearAwareStage>,
+    rear_aware_out: RearAwareOutput,
     alert: RearAlert,
     alert_out: RearAlertOutput,
     command_mps: Option<f64>,
@@ -169,6 +172,7 @@ fn mode_code(mode: ControlMode) -> i8 {
         ControlMode::Hold => AccCommand::MODE_HOLD,
         ControlMode::FailSafe => AccCommand::MODE_FAIL_SAFE,
         ControlMode::Fallback => AccCommand::MODE_FALLBACK,
+        ControlMode::RearAware => AccCommand::MODE_REAR_AWARE,
     }
 }
 
@@ -253,6 +257,12 @@ impl Pipeline {
             controller_out: ControllerOutput::default(),
             fallback,
             fallback_out: FallbackOutput::default(),
+            rear_aware: if config.rear_aware.enabled {
+                Some(RearAwareStage::new(config.rear_aware_params())?)
+            } else {
+                None
+            },
+            rear_aware_out: RearAwareOutput::default(),
             alert: RearAlert::new(config.rear_alert_params())?,
             alert_out: RearAlertOutput::default(),
             command_mps: None,
@@ -489,11 +499,46 @@ impl Pipeline {
             };
             self.controller
                 .process(now_us, &input, &mut self.controller_out);
+            self.stage_rear_aware();
         }
         // Until the vehicle has been heard from there is no previous action to continue from.
         if self.command_mps.is_some() || self.latch_out.ego.is_some() {
             self.command_mps = Some(self.controller_out.target_speed_mps);
         }
+    }
+
+    /// The rear-aware mode on the rule's command, with this tick's rear alert (run before the
+    /// controller; it reads only the perception and the predictions).
+    fn stage_rear_aware(&mut self) {
+        let Some(stage) = self.rear_aware.as_mut() else {
+            return;
+        };
+        let p = &self.perception_out;
+        let input = RearAwareInput {
+            alert_level: self.alert_out.level,
+            rule_target_mps: self.controller_out.target_speed_mps,
+            ego_speed_mps: f64::from(p.ego_speed_mps),
+            lead_gap_m: p.front_range_m,
+            lead_speed_mps: p.ego_speed_mps + p.front_range_rate_mps,
+        };
+        stage.process(
+            &input,
+            &mut self.models.front,
+            &mut self.models.rear,
+            &self.features_out,
+            self.controller_h,
+            self.alert_h,
+            &mut self.rear_aware_out,
+        );
+        if self.rear_aware_out.decision == RearAwareDecision::Chose {
+            self.controller_out.target_speed_mps = self.rear_aware_out.target_speed_mps;
+            self.controller_out.mode = ControlMode::RearAware;
+        }
+    }
+
+    /// What the rear-aware mode did on the last tick (`Idle` when it is off).
+    pub fn rear_aware_output(&self) -> &RearAwareOutput {
+        &self.rear_aware_out
     }
 
     fn stage_alert(&mut self, now_us: i64) {
@@ -630,10 +675,11 @@ impl Pipeline {
         lap(telemetry, Stage::Inference);
         self.stage_quality(now_us);
         lap(telemetry, Stage::Quality);
-        self.stage_control(now_us);
-        lap(telemetry, Stage::Control);
+        // The alert before the controller: the rear-aware mode acts on this tick's level.
         self.stage_alert(now_us);
         lap(telemetry, Stage::RearAlert);
+        self.stage_control(now_us);
+        lap(telemetry, Stage::Control);
         self.stage_rss();
         lap(telemetry, Stage::Rss);
         self.fill_outputs(ctx);
