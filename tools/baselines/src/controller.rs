@@ -16,6 +16,8 @@ pub struct Observation {
     pub ego_accel_mps2: f64,
     /// The nearest object ahead in the lane corridor, if any.
     pub front: Option<FrontTrack>,
+    /// The vehicle behind as the rear tracker reports it, if any.
+    pub rear: Option<RearTrack>,
     /// The action applied during the previous tick, in the controller's
     /// action units (pedal or target speed).
     pub prev_action: f64,
@@ -40,6 +42,28 @@ impl FrontTrack {
         p.front_range_m.map(|r| FrontTrack {
             gap_m: f64::from(r),
             range_rate_mps: f64::from(p.front_range_rate_mps),
+        })
+    }
+}
+
+/// The vehicle behind as the rear tracker reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RearTrack {
+    /// Clearance, rear bumper to the vehicle's front face, m.
+    pub gap_m: f64,
+    /// Rear vehicle speed minus ego speed, m/s (positive = closing).
+    pub closing_speed_mps: f64,
+    /// Rear vehicle speed, m/s.
+    pub vehicle_speed_mps: f64,
+}
+
+impl RearTrack {
+    /// The rear track of a tick's perception (`None` when nothing is tracked behind).
+    pub fn of(p: &gvf_core::Perception) -> Option<Self> {
+        p.rear_range_m.map(|r| RearTrack {
+            gap_m: f64::from(r),
+            closing_speed_mps: f64::from(p.rear_closing_speed_mps),
+            vehicle_speed_mps: f64::from(p.rear_vehicle_speed_mps),
         })
     }
 }
@@ -191,6 +215,17 @@ pub fn check_finite(obs: &Observation) -> Result<(), ControlError> {
             return Err(ControlError::NonFinite(name));
         }
     }
+    if let Some(r) = obs.rear {
+        for (name, v) in [
+            ("rear.gap_m", r.gap_m),
+            ("rear.closing_speed_mps", r.closing_speed_mps),
+            ("rear.vehicle_speed_mps", r.vehicle_speed_mps),
+        ] {
+            if !v.is_finite() {
+                return Err(ControlError::NonFinite(name));
+            }
+        }
+    }
     if let Some(f) = obs.front {
         if !f.gap_m.is_finite() {
             return Err(ControlError::NonFinite("front.gap_m"));
@@ -232,6 +267,7 @@ mod tests {
                 gap_m: 20.0,
                 range_rate_mps: 0.0,
             }),
+            rear: None,
             prev_action: 0.0,
             set_speed_mps: 27.0,
             dt_s: 0.05,

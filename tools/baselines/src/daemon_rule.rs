@@ -68,14 +68,20 @@ impl Controller for DaemonRule {
             model_rows: 1,
             inference_calls: 1,
         };
-        out.mode = match o.mode {
-            ControlMode::Cruise => "cruise",
-            ControlMode::SafetyDecelerate => "decelerate",
-            ControlMode::Hold => "hold",
-            ControlMode::FailSafe => "fail-safe",
-            ControlMode::Fallback => "fallback",
-        };
+        out.mode = mode_label(o.mode);
         Ok(())
+    }
+}
+
+/// The experiments' label of a daemon controller mode.
+pub fn mode_label(mode: ControlMode) -> &'static str {
+    match mode {
+        ControlMode::Cruise => "cruise",
+        ControlMode::SafetyDecelerate => "decelerate",
+        ControlMode::Hold => "hold",
+        ControlMode::FailSafe => "fail-safe",
+        ControlMode::Fallback => "fallback",
+        ControlMode::RearAware => "rear-aware",
     }
 }
 

@@ -1,5 +1,6 @@
 //! gvf-safety baselines: the interchangeable longitudinal controllers of the experiments (the
-//! GVF controllers of Graves et al. (2019), the ACC/CA and MPC baselines) and the sampling of
+//! GVF controllers of Graves et al. (2019), the daemon's controller with and without its
+//! rear-aware mode, the ACC/CA and MPC baselines) and the sampling of
 //! the target and behaviour policies ([`policy`]) for the simulator and the trainer.
 //!
 //! Every controller implements [`Controller`]: it sees one [`Observation`]
@@ -11,6 +12,7 @@
 pub mod acc_ca;
 pub mod acc_ca_modes;
 pub mod controller;
+pub mod daemon_rear_aware;
 pub mod daemon_rule;
 pub mod dare;
 pub mod fuzzy;
@@ -27,8 +29,9 @@ pub use acc_ca::{AccCa, AccCaParams};
 pub use acc_ca_modes::{AccCaMode, ModeThresholds};
 pub use controller::{
     ActionSpace, Command, ControlError, ControlOutput, Controller, FrontTrack, Observation,
-    StepCost,
+    RearTrack, StepCost,
 };
+pub use daemon_rear_aware::DaemonRearAware;
 pub use daemon_rule::DaemonRule;
 pub use dare::{solve_dare, DareSolution};
 pub use fuzzy::{FuzzyController, FuzzyParams};

@@ -127,6 +127,7 @@ pub fn obs(v: f64, front: Option<(f64, f64)>, prev_action: f64) -> Observation {
             gap_m,
             range_rate_mps: -closing,
         }),
+        rear: None,
         prev_action,
         set_speed_mps: 27.78,
         dt_s: 0.05,

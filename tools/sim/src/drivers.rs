@@ -150,6 +150,7 @@ impl EgoDriver for AccCaDriver {
                 gap_m: l.gap_m,
                 range_rate_mps: l.speed_mps - v,
             }),
+            rear: None,
             prev_action: self.prev_action_mps,
             set_speed_mps: self.set_speed_mps,
             dt_s: STEP_S,

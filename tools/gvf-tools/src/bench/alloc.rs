@@ -253,6 +253,7 @@ impl Sweep {
             ego_speed_mps,
             ego_accel_mps2: 0.0,
             front: None,
+            rear: None,
             prev_action: self.prev_action_mps,
             set_speed_mps: 30.0,
             dt_s: 0.05,

@@ -3,10 +3,11 @@
 
 use anyhow::Result;
 use gvf_baselines::{
-    AccCa, AccCaParams, Controller, DaemonRule, FuzzyController, FuzzyParams, LinearNextStateModel,
-    MpcController, MpcParams, RuleSpeedController, RuleSpeedParams, Transition,
+    AccCa, AccCaParams, Controller, DaemonRearAware, DaemonRule, FuzzyController, FuzzyParams,
+    LinearNextStateModel, MpcController, MpcParams, RuleSpeedController, RuleSpeedParams,
+    Transition,
 };
-use gvf_core::control::{RuleController, RuleControllerParams};
+use gvf_core::control::{RearAware, RuleController, RuleControllerParams};
 use gvf_safetyd::config::Config;
 use gvf_sim::{EgoCommand, ScenarioSpec, World};
 use rand::rngs::StdRng;
@@ -17,6 +18,8 @@ use rand::{Rng, SeedableRng};
 pub enum ControllerKind {
     /// The daemon's rule-based target-speed controller (paper Alg. 3).
     RuleTarget,
+    /// The same with the daemon's rear-aware mode on.
+    RuleRear,
     /// Rule-based controller with the speed GVF (paper Alg. 2).
     RuleSpeed,
     /// Fuzzy controller (paper eq. 9).
@@ -28,8 +31,9 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 5] = [
+    pub const ALL: [ControllerKind; 6] = [
         ControllerKind::RuleTarget,
+        ControllerKind::RuleRear,
         ControllerKind::RuleSpeed,
         ControllerKind::Fuzzy,
         ControllerKind::AccCa,
@@ -40,6 +44,7 @@ impl ControllerKind {
     pub fn name(self) -> &'static str {
         match self {
             ControllerKind::RuleTarget => "gvf-rule-target",
+            ControllerKind::RuleRear => "gvf-rule-rear",
             ControllerKind::RuleSpeed => "gvf-rule-speed",
             ControllerKind::Fuzzy => "gvf-fuzzy",
             ControllerKind::AccCa => "acc-ca",
@@ -51,7 +56,10 @@ impl ControllerKind {
     pub fn needs_gvf(self) -> bool {
         matches!(
             self,
-            ControllerKind::RuleTarget | ControllerKind::RuleSpeed | ControllerKind::Fuzzy
+            ControllerKind::RuleTarget
+                | ControllerKind::RuleRear
+                | ControllerKind::RuleSpeed
+                | ControllerKind::Fuzzy
         )
     }
 }
@@ -80,6 +88,18 @@ pub fn build(
             RuleController::new(daemon_rule_params(set_speed_mps))?,
             daemon_rule_horizon(),
         )),
+        ControllerKind::RuleRear => {
+            let config = Config::default();
+            let mut mode = config.rear_aware_params();
+            mode.v_target_mps = set_speed_mps;
+            Box::new(DaemonRearAware::new(
+                RuleController::new(daemon_rule_params(set_speed_mps))?,
+                config.rear_alert_params(),
+                RearAware::new(mode)?,
+                daemon_rule_horizon(),
+                Config::horizon_index(config.rear_alert.gamma).unwrap_or(2),
+            )?)
+        }
         ControllerKind::RuleSpeed => Box::new(RuleSpeedController::new(
             RuleSpeedParams::target_speed(set_speed_mps),
         )),

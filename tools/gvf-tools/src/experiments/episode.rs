@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use anyhow::Result;
 use gvf_baselines::predictor::{NoPredictor, Predictor, HORIZONS};
-use gvf_baselines::{ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation};
+use gvf_baselines::{
+    ControlOutput, FrontTrack, Head, LinearNextStateModel, Observation, RearTrack,
+};
 use gvf_core::cloud::CloudView;
 use gvf_core::control::{AlertRule, RearAlert, RearAlertInput, RearAlertOutput, RearAlertParams};
 use gvf_core::{EgoInput, FeatureBuilder, Features, Perception, PerceptionPipeline};
@@ -159,6 +161,7 @@ pub fn run_episode(
             ego_speed_mps: ego.speed_mps,
             ego_accel_mps2: ego.accel_mps2,
             front: FrontTrack::of(&perc),
+            rear: RearTrack::of(&perc),
             prev_action: applied,
             set_speed_mps: set_speed,
             dt_s: DT_S,

@@ -1,7 +1,8 @@
 //! Per-episode metrics from the simulator's ground truth: collision, minimum
 //! gap, time inside the front safety zone, maximum deceleration, RMS jerk,
-//! stop distance, prediction counts, controller compute time; per rear-alert rule, rear-warning
-//! lead times, false rear warnings and danger while nothing closes from behind.
+//! stop distance, rear impact speed, prediction counts, controller compute time;
+//! per rear-alert rule, rear-warning lead times, false rear warnings and danger
+//! while nothing closes from behind.
 
 /// Front/rear zone length h = d_min + τ·v (paper eq. 2).
 pub const TAU_S: f64 = 3.0;
@@ -52,6 +53,11 @@ pub struct EpisodeMetrics {
     pub standing_gap_m: Option<f64>,
     pub predictions_per_step: f64,
     pub model_rows_per_step: f64,
+    /// The most predictions and model rows of one step.
+    pub predictions_max: usize,
+    pub model_rows_max: usize,
+    /// Rear vehicle speed minus ego speed at a rear-end collision, m/s (truth).
+    pub rear_impact_mps: Option<f64>,
     pub compute_us_mean: f64,
     pub compute_us_p99: f64,
     /// The rear alert's figures under each rule (see [`RULES`]).
@@ -135,6 +141,8 @@ pub fn summarise(
         }
         m.predictions_per_step += s.predictions as f64;
         m.model_rows_per_step += s.model_rows as f64;
+        m.predictions_max = m.predictions_max.max(s.predictions);
+        m.model_rows_max = m.model_rows_max.max(s.model_rows);
         compute.push(s.compute_us);
     }
     if n > 0 {
@@ -149,6 +157,11 @@ pub fn summarise(
     }
     if !m.min_gap_m.is_finite() {
         m.min_gap_m = f64::NAN;
+    }
+    if collision == Some("rear") {
+        m.rear_impact_mps = samples
+            .last()
+            .and_then(|s| s.rear.map(|(_, v)| v - s.ego_speed_mps));
     }
     let in_zone: Vec<bool> = samples.iter().map(rear_in_zone).collect();
     let threat: Vec<bool> = samples.iter().map(rear_threat).collect();

@@ -1,15 +1,18 @@
 //! `gvf-tools experiments --out DIR`: every controller on the paper's two
 //! scenarios, the speed × lead-deceleration × rear-driver grid, rear-approach
-//! runs and long stop-and-go / random drives; writes `episodes.csv`,
-//! `results.md` and the Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
+//! runs and long stop-and-go / random drives, and the constant-deceleration
+//! oracle on the grid; writes `episodes.csv`, `oracle.csv`, `results.md` and the
+//! Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
 //! only the named cases; `--trace` writes every episode's ticks to `traces/`.
 
 mod cases;
 mod controllers;
 mod episode;
 mod metrics;
+mod oracle;
 mod plots;
 mod predictor;
+mod rear_report;
 mod record;
 mod report;
 mod trace;
@@ -28,6 +31,7 @@ use controllers::{fit_mpc_model, ControllerKind};
 use episode::run_episode;
 use plots::write_fig4;
 use predictor::GvfPredictor;
+use rear_report::OracleRecord;
 use record::EpisodeRecord;
 use report::{write_csv, write_markdown, RunInfo};
 use trace::write_trace;
@@ -63,6 +67,9 @@ pub struct ExperimentsArgs {
     /// Write every episode's ticks to `OUT/traces/<case>-s<seed>-<controller>.csv`.
     #[arg(long)]
     pub trace: bool,
+    /// Skip the constant-deceleration oracle on the grid.
+    #[arg(long)]
+    pub no_oracle: bool,
 }
 
 struct Job {
@@ -252,8 +259,17 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
         ),
         gvf: use_gvf,
     };
+    let oracle = if args.no_oracle {
+        Vec::new()
+    } else {
+        eprintln!("the constant-deceleration oracle on the grid…");
+        run_oracle(&cases, threads)?
+    };
     write_csv(&args.out.join("episodes.csv"), &records)?;
-    write_markdown(&args.out.join("results.md"), &records, &info)?;
+    if !oracle.is_empty() {
+        rear_report::write_oracle_csv(&args.out.join("oracle.csv"), &oracle)?;
+    }
+    write_markdown(&args.out.join("results.md"), &records, &oracle, &info)?;
     write_fig4(&args.out, &records)?;
     eprintln!(
         "wrote {} episodes to {} in {:.0} s",
@@ -262,4 +278,35 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
         info.wall_s
     );
     Ok(())
+}
+
+/// The oracle on every grid (case, seed), on `threads` threads, in case and seed order.
+fn run_oracle(cases: &[cases::Case], threads: usize) -> Result<Vec<OracleRecord>> {
+    let jobs: Vec<(&cases::Case, u64)> = cases
+        .iter()
+        .filter(|c| c.group == CaseGroup::Grid)
+        .flat_map(|c| c.seeds.iter().map(move |&s| (c, s)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<(usize, Result<OracleRecord>)>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(case, seed)) = jobs.get(i) else {
+                    break;
+                };
+                let r = oracle::oracle(case, seed).map(|outcome| OracleRecord {
+                    case_id: case.id.clone(),
+                    rear_driver: case.rear_driver,
+                    seed,
+                    outcome,
+                });
+                out.lock().unwrap().push((i, r));
+            });
+        }
+    });
+    let mut out = out.into_inner().unwrap();
+    out.sort_by_key(|(i, _)| *i);
+    out.into_iter().map(|(_, r)| r).collect()
 }

@@ -36,6 +36,7 @@ fn register_font() -> Result<()> {
 fn color(k: ControllerKind) -> RGBColor {
     match k {
         ControllerKind::RuleTarget => RGBColor(31, 119, 180),
+        ControllerKind::RuleRear => RGBColor(23, 190, 207),
         ControllerKind::RuleSpeed => RGBColor(44, 160, 44),
         ControllerKind::Fuzzy => RGBColor(148, 103, 189),
         ControllerKind::AccCa => RGBColor(214, 39, 40),

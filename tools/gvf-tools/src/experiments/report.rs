@@ -1,6 +1,6 @@
 //! Results of an experiments run as CSV (one row per episode) and Markdown
 //! (per-controller summary, paper scenarios, grid breakdown, rear warnings,
-//! and the issue's targets marked met / missed).
+//! the rear-aware section, and the targets marked met / missed).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -14,6 +14,7 @@ use super::metrics::{RearMetrics, RULES, THREAT_CLOSING_MPS};
 
 /// Names of the rear-alert rules, in the order of `metrics::RULES`.
 const RULE_NAMES: [&str; RULES] = ["threat", "prediction"];
+use super::rear_report::{write_rear_section, OracleRecord};
 use super::record::EpisodeRecord;
 
 /// What the run was.
@@ -43,7 +44,8 @@ pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> Result<()> {
     let mut s = format!(
         "case,group,scenario,ego_kmh,lead_decel_mps2,rear_driver,controller,seed,collision,\
 min_gap_m,front_zone_time_s,max_decel_mps2,rms_jerk_mps3,stop_gap_m,standing_gap_m,predictions_per_step,\
-model_rows_per_step,compute_us_mean,compute_us_p99,nothing_closes_ticks,{},{},duration_s\n",
+model_rows_per_step,compute_us_mean,compute_us_p99,nothing_closes_ticks,{},{},duration_s,rear_impact_mps,\
+predictions_max\n",
         rear_csv_header("threat_rule"),
         rear_csv_header("prediction_rule"),
     );
@@ -51,7 +53,7 @@ model_rows_per_step,compute_us_mean,compute_us_p99,nothing_closes_ticks,{},{},du
         let m = &r.metrics;
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.case.id,
             r.case.group.name(),
             r.case.scenario,
@@ -75,6 +77,8 @@ model_rows_per_step,compute_us_mean,compute_us_p99,nothing_closes_ticks,{},{},du
             rear_csv_fields(&m.rear[0]),
             rear_csv_fields(&m.rear[1]),
             f(m.duration_s),
+            m.rear_impact_mps.map(f).unwrap_or_default(),
+            m.predictions_max,
         )?;
     }
     std::fs::write(path, s)?;
@@ -146,7 +150,7 @@ pub struct ControlSummary {
     pub compute_p99_us: f64,
 }
 
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
+pub(super) fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = v
         .filter(|x| x.is_finite())
         .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
@@ -312,7 +316,12 @@ fn met(ok: bool) -> &'static str {
 }
 
 /// The Markdown report.
-pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) -> Result<()> {
+pub fn write_markdown(
+    path: &Path,
+    records: &[EpisodeRecord],
+    oracle: &[OracleRecord],
+    info: &RunInfo,
+) -> Result<()> {
     let mut s = String::new();
     let sum = control_summary(records);
     writeln!(s, "# Experiment results\n")?;
@@ -462,6 +471,8 @@ pub fn write_markdown(path: &Path, records: &[EpisodeRecord], info: &RunInfo) ->
             }
         }
     }
+
+    write_rear_section(&mut s, records, oracle)?;
 
     writeln!(s, "\n## Targets\n")?;
     let acc = sum.get(&ControllerKind::AccCa);

@@ -187,12 +187,13 @@ impl EvalDriver for AccCaDriver {
     }
     fn next(&mut self, prev: f32, v: &DriverView) -> Result<f32> {
         use gvf_baselines::predictor::NoPredictor;
-        use gvf_baselines::{Controller, FrontTrack, Observation};
+        use gvf_baselines::{Controller, FrontTrack, Observation, RearTrack};
         let p = v.perception;
         let obs = Observation {
             ego_speed_mps: v.ego_speed_mps,
             ego_accel_mps2: v.ego_accel_mps2,
             front: FrontTrack::of(p),
+            rear: RearTrack::of(p),
             prev_action: f64::from(prev),
             set_speed_mps: v.set_speed_mps,
             dt_s: 1.0 / f64::from(HZ),
