@@ -281,10 +281,10 @@ mod tests {
         c.process(0, &o, &mut p, &mut out).unwrap();
         assert_eq!(c.alert_level(), AlertLevel::Danger);
         assert_eq!(out.mode, "rear-aware");
-        // The rule holds at 10 + 2·0.05·0.9 = 10.09; candidates up to 12.09 in 0.1 steps: the
-        // fastest with front ≥ 0.5 is 10.99.
+        // The rule cruises to 10 + 2·0.05·0.9 = 10.09; candidates up to the ego's 10 + 2 m/s
+        // span in 20 steps of 0.0955: the fastest with front ≥ 0.5 is 10.09 + 9·0.0955.
         match out.command {
-            Command::TargetSpeedMps(v) => assert!((v - 10.99).abs() < 1e-6, "{v}"),
+            Command::TargetSpeedMps(v) => assert!((v - 10.9495).abs() < 1e-6, "{v}"),
             other => panic!("{other:?}"),
         }
         assert_eq!(out.cost.predictions, 22);

@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! v_gap = max { v ≥ 0 : RSS d_min(v, v_lead) ≤ gap − d_min }   (the set speed without a lead)
-//! hi    = min(v_target, v_gap, max(a_rule, v_ego) + span)
+//! hi    = min(v_target, v_gap, max(a_rule, v_ego + span))
 //! c_k   = a_rule + (hi − a_rule)·k/(N − 1),   k = 0 … N − 1    (c_0 = the rule's command)
 //! admissible: k = 0, or p_front(c_k) ≥ β1
 //! r*    = max over admissible k of p_rear(c_k)
@@ -32,8 +32,8 @@ pub const MAX_CANDIDATES: usize = 21;
 pub struct RearAwareParams {
     /// Candidates per tick, in [2, [`MAX_CANDIDATES`]].
     pub candidates: usize,
-    /// The highest candidate is at most this far above the larger of the rule's command and
-    /// the ego speed, m/s (> 0).
+    /// The highest candidate is at most this far above the ego speed (or the rule's command, if
+    /// that is higher), m/s (> 0): the command never runs away from the vehicle.
     pub span_mps: f64,
     /// Rear predictions within this of the best count as equal (the fastest of them is
     /// taken), in [0, 1).
@@ -245,7 +245,7 @@ impl RearAware {
         let hi = p
             .v_target_mps
             .min(gap_bound)
-            .min(rule.max(ego) + p.span_mps);
+            .min(rule.max(ego + p.span_mps));
         // Less than a centimetre per second of room is no room.
         if hi <= rule + 0.01 {
             out.decision = RearAwareDecision::NoRoom;
@@ -487,6 +487,28 @@ mod tests {
         assert_eq!(out.decision, RearAwareDecision::NoRoom);
         assert_eq!(out.target_speed_mps, 3.0);
         assert_eq!(e.calls, calls);
+    }
+
+    #[test]
+    fn the_span_is_measured_from_the_ego_speed_so_the_command_cannot_run_away() {
+        let mut m = RearAware::new(params()).unwrap();
+        let mut e = eval(|v| (0.9, v as f32));
+        let mut out = RearAwareOutput::default();
+        // The ego at 10 m/s, the rule at 10.5: the highest candidate is 12.
+        let inp = RearAwareInput {
+            ego_speed_mps: 10.0,
+            ..input(AlertLevel::Danger, 10.5)
+        };
+        m.process(&inp, &mut e, &mut out);
+        assert!((out.target_speed_mps - 12.0).abs() < 1e-9, "{out:?}");
+        // The previous command already 2 m/s ahead of the vehicle: no higher candidate.
+        let inp = RearAwareInput {
+            ego_speed_mps: 10.0,
+            ..input(AlertLevel::Danger, 12.0)
+        };
+        m.process(&inp, &mut e, &mut out);
+        assert_eq!(out.decision, RearAwareDecision::NoRoom);
+        assert_eq!(out.target_speed_mps, 12.0);
     }
 
     #[test]

@@ -17,8 +17,8 @@ pub struct RearAwareConfig {
     pub trigger: RearAwareTrigger,
     /// Candidate target speeds per tick, in [2, 21].
     pub candidates: usize,
-    /// The highest candidate is at most this far above the larger of the rule's command and the
-    /// ego speed, m/s.
+    /// The highest candidate is at most this far above the ego speed (or the rule's command, if
+    /// that is higher), m/s.
     pub span_mps: f64,
     /// Rear predictions within this of the best count as equal; the fastest of them is taken.
     pub rear_tie: f32,
