@@ -18,6 +18,8 @@ pub struct Observation {
     pub front: Option<FrontTrack>,
     /// The vehicle behind as the rear tracker reports it, if any.
     pub rear: Option<RearTrack>,
+    /// The front safety box is clear (the perception's front cumulant).
+    pub front_clear: bool,
     /// The action applied during the previous tick, in the controller's
     /// action units (pedal or target speed).
     pub prev_action: f64,
@@ -268,6 +270,7 @@ mod tests {
                 range_rate_mps: 0.0,
             }),
             rear: None,
+            front_clear: true,
             prev_action: 0.0,
             set_speed_mps: 27.0,
             dt_s: 0.05,

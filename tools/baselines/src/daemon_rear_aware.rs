@@ -168,6 +168,7 @@ impl Controller for DaemonRearAware {
                 lead_speed_mps: input
                     .front
                     .map_or(0.0, |f| (input.ego_speed_mps + f.range_rate_mps) as f32),
+                front_clear: input.front_clear,
             },
             &mut batched,
             &mut self.last,
@@ -271,7 +272,9 @@ mod tests {
             front_ok_mps: 11.0,
             calls: 0,
         };
-        let mut o = obs(10.0, None, 10.0);
+        // A lead far ahead at the ego's speed, the front box clear.
+        let mut o = obs(10.0, Some((200.0, 0.0)), 10.0);
+        o.front_clear = true;
         o.rear = Some(RearTrack {
             gap_m: 5.0,
             closing_speed_mps: 4.0,

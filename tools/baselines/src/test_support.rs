@@ -128,6 +128,7 @@ pub fn obs(v: f64, front: Option<(f64, f64)>, prev_action: f64) -> Observation {
             range_rate_mps: -closing,
         }),
         rear: None,
+        front_clear: front.is_none(),
         prev_action,
         set_speed_mps: 27.78,
         dt_s: 0.05,

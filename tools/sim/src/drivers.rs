@@ -151,6 +151,9 @@ impl EgoDriver for AccCaDriver {
                 range_rate_mps: l.speed_mps - v,
             }),
             rear: None,
+            front_clear: t.lead.is_none_or(|l| {
+                l.gap_m > f64::from(gvf_core::ZoneParams::default().headway_m(v as f32))
+            }),
             prev_action: self.prev_action_mps,
             set_speed_mps: self.set_speed_mps,
             dt_s: STEP_S,

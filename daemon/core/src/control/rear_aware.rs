@@ -4,8 +4,9 @@
 //! prediction at or above the rule's threshold β1 and the speed within a gap bound.
 //!
 //! ```text
-//! v_gap = max { v ≥ 0 : RSS d_min(v, v_lead) ≤ gap − d_min }   (the set speed without a lead)
-//! hi    = min(v_target, v_gap, max(a_rule, v_ego + span))
+//! v_gap = max { v ≥ 0 : RSS d_min(v, v_lead) ≤ gap − d_min }
+//! hi    = min(v_target, v_gap, max(a_rule, v_ego + span))          (a tracked lead)
+//! hi    = min(v_target, max(a_rule, v_ego))                        (none, front box clear)
 //! c_k   = a_rule + (hi − a_rule)·k/(N − 1),   k = 0 … N − 1    (c_0 = the rule's command)
 //! admissible: k = 0, or p_front(c_k) ≥ β1
 //! r*    = max over admissible k of p_rear(c_k)
@@ -123,6 +124,8 @@ pub struct RearAwareInput {
     pub lead_gap_m: Option<f32>,
     /// The lead's speed, m/s.
     pub lead_speed_mps: f32,
+    /// The front box is clear (the perception's front cumulant).
+    pub front_clear: bool,
 }
 
 /// What the mode did on one tick.
@@ -131,7 +134,8 @@ pub enum RearAwareDecision {
     /// The alert was below the trigger: the rule's command.
     #[default]
     Idle,
-    /// Triggered, but the gap bound or the set speed left no room above the rule's command.
+    /// Triggered, but the gap bound, the set speed, or no tracked lead with an occupied front box
+    /// left no room above the rule's command.
     NoRoom,
     /// Triggered and evaluated; the rule's command was the best admissible one.
     KeptRule,
@@ -242,10 +246,14 @@ impl RearAware {
         } else {
             0.0
         };
-        let hi = p
-            .v_target_mps
-            .min(gap_bound)
-            .min(rule.max(ego + p.span_mps));
+        let hi = match input.lead_gap_m {
+            Some(g) if g.is_finite() => p
+                .v_target_mps
+                .min(gap_bound)
+                .min(rule.max(ego + p.span_mps)),
+            _ if input.front_clear => p.v_target_mps.min(rule.max(ego)),
+            _ => rule,
+        };
         // Less than a centimetre per second of room is no room.
         if hi <= rule + 0.01 {
             out.decision = RearAwareDecision::NoRoom;
@@ -367,8 +375,9 @@ mod tests {
             alert_level: level,
             rule_target_mps: rule,
             ego_speed_mps: rule,
-            lead_gap_m: None,
-            lead_speed_mps: 0.0,
+            lead_gap_m: Some(1000.0),
+            lead_speed_mps: 30.0,
+            front_clear: true,
         }
     }
 
@@ -463,6 +472,24 @@ mod tests {
         let d = crate::rss::min_safe_distance_m(v as f32, 0.0, &params().rss);
         assert!((f64::from(d) - 10.0).abs() < 1e-3, "{v} {d}");
         assert_eq!(m.gap_bound_mps(None, 0.0), 30.0);
+        // No tracked lead: at most the ego speed, and nothing with the front box occupied.
+        let mut m2 = RearAware::new(params()).unwrap();
+        let mut e2 = eval(|v| (0.9, v as f32));
+        let mut o2 = RearAwareOutput::default();
+        let free = RearAwareInput {
+            lead_gap_m: None,
+            ego_speed_mps: 12.0,
+            ..input(AlertLevel::Danger, 10.0)
+        };
+        m2.process(&free, &mut e2, &mut o2);
+        assert!((o2.target_speed_mps - 12.0).abs() < 1e-9, "{o2:?}");
+        let blocked = RearAwareInput {
+            front_clear: false,
+            ..free
+        };
+        m2.process(&blocked, &mut e2, &mut o2);
+        assert_eq!(o2.decision, RearAwareDecision::NoRoom);
+        assert_eq!(o2.target_speed_mps, 10.0);
         // In the mode: with the rule at 0.5 m/s behind a lead standing 6 m ahead the room ends at
         // the bound, below the span.
         let mut m = RearAware::new(params()).unwrap();
@@ -472,6 +499,7 @@ mod tests {
         assert!(bound < 2.0, "{bound}");
         let inp = RearAwareInput {
             lead_gap_m: Some(6.0),
+            lead_speed_mps: 0.0,
             ..input(AlertLevel::Danger, 0.5)
         };
         m.process(&inp, &mut e, &mut out);
@@ -480,6 +508,7 @@ mod tests {
         // The rule already at or above the bound: no room, no prediction.
         let inp = RearAwareInput {
             lead_gap_m: Some(6.0),
+            lead_speed_mps: 0.0,
             ..input(AlertLevel::Danger, 3.0)
         };
         let calls = e.calls;

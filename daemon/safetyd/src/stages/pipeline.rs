@@ -520,6 +520,7 @@ impl Pipeline {
             ego_speed_mps: f64::from(p.ego_speed_mps),
             lead_gap_m: p.front_range_m,
             lead_speed_mps: p.ego_speed_mps + p.front_range_rate_mps,
+            front_clear: p.front_safe,
         };
         stage.process(
             &input,

@@ -254,6 +254,7 @@ impl Sweep {
             ego_accel_mps2: 0.0,
             front: None,
             rear: None,
+            front_clear: true,
             prev_action: self.prev_action_mps,
             set_speed_mps: 30.0,
             dt_s: 0.05,

@@ -162,6 +162,7 @@ pub fn run_episode(
             ego_accel_mps2: ego.accel_mps2,
             front: FrontTrack::of(&perc),
             rear: RearTrack::of(&perc),
+            front_clear: perc.front_safe,
             prev_action: applied,
             set_speed_mps: set_speed,
             dt_s: DT_S,

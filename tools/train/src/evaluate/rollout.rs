@@ -194,6 +194,7 @@ impl EvalDriver for AccCaDriver {
             ego_accel_mps2: v.ego_accel_mps2,
             front: FrontTrack::of(p),
             rear: RearTrack::of(p),
+            front_clear: p.front_safe,
             prev_action: f64::from(prev),
             set_speed_mps: v.set_speed_mps,
             dt_s: 1.0 / f64::from(HZ),
