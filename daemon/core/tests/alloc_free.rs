@@ -1,6 +1,7 @@
 //! Allocation test (own binary: installs a counting global allocator): after
 //! warm-up, a full tick — lidar + radar pass, trackers, features, RSS, policy
-//! samples — performs zero heap allocations.
+//! samples — and a tick of the rear-aware mode at danger (21 candidates on the
+//! shipped models) perform zero heap allocations.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -158,4 +159,60 @@ fn steady_state_tick_does_not_allocate() {
     assert!(perception.rear_range_m.is_some(), "{perception:?}");
     assert_eq!(perception.nonfinite_points, 1);
     assert!(perception.front_points > 0);
+}
+
+#[path = "support/mlp_candidates.rs"]
+mod mlp_candidates;
+
+#[test]
+fn the_rear_aware_mode_does_not_allocate() {
+    use gvf_core::control::{
+        AlertLevel, RearAware, RearAwareDecision, RearAwareInput, RearAwareOutput, RearAwareParams,
+    };
+    let mut eval = mlp_candidates::MlpCandidates::shipped();
+    let mut mode = RearAware::new(RearAwareParams {
+        candidates: 21,
+        span_mps: 3.0,
+        rear_tie: 0.02,
+        trigger: AlertLevel::Danger,
+        front_threshold: 0.5,
+        d_min_m: 4.0,
+        rss: RssParams {
+            response_time_s: 0.5,
+            min_brake_mps2: 6.0,
+            ..RssParams::default()
+        },
+        v_target_mps: 30.0,
+    })
+    .unwrap();
+    let mut out = RearAwareOutput::default();
+    let mut step = |k: usize, eval: &mut mlp_candidates::MlpCandidates| {
+        for (i, f) in eval.features.front.iter_mut().enumerate() {
+            *f = ((k + i) as f32 * 0.1).sin();
+        }
+        for (i, f) in eval.features.rear.iter_mut().enumerate() {
+            *f = ((k + 3 * i) as f32 * 0.07).cos();
+        }
+        let input = RearAwareInput {
+            alert_level: AlertLevel::Danger,
+            rule_target_mps: 10.0 + (k % 10) as f64 * 0.1,
+            ego_speed_mps: 10.0,
+            lead_gap_m: Some(60.0),
+            lead_speed_mps: 8.0,
+            front_clear: true,
+        };
+        mode.process(&input, eval, &mut out);
+        out.decision
+    };
+    step(0, &mut eval);
+    let (decisions, allocs) = count(|| {
+        (1..101)
+            .map(|k| u32::from(step(k, &mut eval) as u8))
+            .sum::<u32>()
+    });
+    assert_eq!(allocs, 0, "allocations in 100 ticks of the mode at danger");
+    // Every tick evaluated its candidates (the sum over decisions is not that of idle ticks).
+    assert!(decisions > 0);
+    assert_ne!(out.decision, RearAwareDecision::Idle);
+    assert_eq!(out.candidates_evaluated, 21);
 }

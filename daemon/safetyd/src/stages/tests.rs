@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use gvf_core::control::{RearAwareDecision, RearAwareOutput};
 use gvf_core::features::{FRONT_SCHEMA, REAR_SCHEMA, SPEED_SCHEMA};
 use gvf_core::{Cumulant, FeatureSchema, GAMMAS};
 use gvf_train::card::{export_layers, CardInputs};
@@ -758,4 +759,113 @@ fn the_core_status_bits_and_modes_are_the_contracts() {
     ] {
         assert_eq!(core, wire);
     }
+    assert_eq!(AccCommand::MODE_REAR_AWARE, 5);
+}
+
+/// A rear car closing from 80 m at 5 m/s (its radar doppler says so too), a lead 150 m ahead at
+/// the ego's speed (the front box clear), an ego that reaches each command by the next tick; the outputs of each tick after the warm-up
+/// and what the rear-aware mode did on it.
+fn run_rear_approach(
+    config: Config,
+    ticks: usize,
+) -> (Rig, Vec<TickOutputs>, Vec<RearAwareOutput>) {
+    let mut rig = Rig::new(config);
+    let far = World {
+        rear_gap_m: Some(80.0),
+        front_range_m: Some(150.0),
+        ..World::default()
+    };
+    warm_up(&mut rig, far);
+    let mut gap = 80.0;
+    let (mut outs, mut decisions) = (Vec::new(), Vec::new());
+    let mut speed_mps = 10.0;
+    for _ in 0..ticks {
+        gap = (gap - 0.25f32).max(3.0);
+        let o = rig.tick(World {
+            rear_gap_m: Some(gap),
+            rear_radial_mps: -5.0,
+            front_range_m: Some(150.0),
+            speed_mps,
+            applied_target_mps: speed_mps,
+            ..World::default()
+        });
+        speed_mps = o.acc.target_speed_mps;
+        outs.push(o);
+        decisions.push(*rig.pipeline.rear_aware_output());
+    }
+    (rig, outs, decisions)
+}
+
+fn rear_aware_config(tag: &str, front: Logit) -> Config {
+    let mut c = config_with_models(tag, front);
+    c.rear_aware.enabled = true;
+    c.validate().unwrap();
+    c
+}
+
+#[test]
+fn the_rear_aware_mode_brakes_less_when_a_car_closes_from_behind() {
+    let front = Logit::Column("front_gap_minus_box_m", 0.4);
+    let (_, off, idle) = run_rear_approach(config_with_models("ra-off", front), 250);
+    assert!(idle.iter().all(|d| d.decision == RearAwareDecision::Idle));
+    let (_, on, mode) = run_rear_approach(rear_aware_config("ra-on", front), 250);
+    let first = on
+        .iter()
+        .position(|o| o.acc.mode == AccCommand::MODE_REAR_AWARE)
+        .expect("the mode acts once the alert is at danger");
+    // Before: the same bytes as without the mode (no rear danger: the rule's command).
+    assert_eq!(on[..first].len(), off[..first].len());
+    for (a, b) in on[..first].iter().zip(&off[..first]) {
+        assert_eq!(a.acc, b.acc);
+    }
+    let o = &on[first];
+    assert_eq!(o.alert.level, RearAlert::LEVEL_DANGER, "{:?}", o.alert);
+    // Every candidate's rear prediction is the same (the hand-built rear model ignores the
+    // action) and every front one is safe: the fastest candidate, the ego speed (the previous
+    // command) plus the span, at most the set speed.
+    let c = Config::default();
+    let want =
+        (on[first - 1].acc.target_speed_mps + c.rear_aware.span_mps).min(c.controller.v_target_mps);
+    assert!(
+        (o.acc.target_speed_mps - want).abs() < 1e-4,
+        "{:?} vs {want}",
+        o.acc
+    );
+    assert!(o.acc.target_speed_mps > off[first].acc.target_speed_mps);
+    assert_eq!(mode[first].decision, RearAwareDecision::Chose);
+    assert_eq!(mode[first].candidates_evaluated, 21);
+    // No tick evaluated more than the 21 candidates (42 predictions).
+    assert!(mode.iter().all(|m| m.candidates_evaluated <= 21));
+}
+
+#[test]
+fn front_safety_always_wins_over_the_rear() {
+    // A front model that predicts unsafe for every candidate: the rule decelerates and the mode,
+    // although the alert is at danger, never takes a faster candidate.
+    let front = Logit::Bias(-5.0);
+    let (_, off, _) = run_rear_approach(config_with_models("raw-off", front), 320);
+    let (_, on, mode) = run_rear_approach(rear_aware_config("raw-on", front), 320);
+    let decisions: Vec<RearAwareDecision> = mode.iter().map(|m| m.decision).collect();
+    assert!(on.iter().any(|o| o.alert.level == RearAlert::LEVEL_DANGER));
+    assert!(on
+        .iter()
+        .all(|o| o.acc.mode == AccCommand::MODE_SAFETY_DECELERATE));
+    // Evaluated while the alert was at danger, and the rule's command kept every time.
+    assert!(decisions.contains(&RearAwareDecision::KeptRule));
+    assert!(!decisions.contains(&RearAwareDecision::Chose));
+    for (a, b) in on.iter().zip(&off) {
+        assert_eq!(a.acc, b.acc);
+        assert_eq!(a.safety, b.safety);
+        assert_eq!(a.alert, b.alert);
+    }
+}
+
+#[test]
+fn the_rear_aware_mode_is_deterministic() {
+    let front = Logit::Column("front_gap_minus_box_m", 0.4);
+    let (a, _, _) = run_rear_approach(rear_aware_config("rad-a", front), 200);
+    let (b, _, _) = run_rear_approach(rear_aware_config("rad-b", front), 200);
+    assert!(a.sink.messages.iter().any(|m| m.channel == "ACC_COMMAND"
+        && AccCommand::decode(&m.data).unwrap().mode == AccCommand::MODE_REAR_AWARE));
+    assert_eq!(a.sink.messages, b.sink.messages);
 }
