@@ -1,9 +1,10 @@
 //! `gvf-tools experiments --out DIR`: every controller on the paper's two
 //! scenarios, the speed × lead-deceleration × rear-driver grid, rear-approach
 //! runs and long stop-and-go / random drives, and the constant-deceleration
-//! oracle on the grid; writes `episodes.csv`, `oracle.csv`, `results.md` and the
-//! Fig. 4 plots (`fig4.png`, `fig4.svg`). `--case` runs
-//! only the named cases; `--trace` writes every episode's ticks to `traces/`.
+//! oracle on the grid; writes `episodes.csv`, `oracle.csv`, `results.md`, the
+//! Fig. 4 plots (`fig4.png`, `fig4.svg`) and with `--rear-plot` the rear-case
+//! figure. `--case` runs only the named cases; `--trace` writes every episode's
+//! ticks to `traces/`.
 
 mod cases;
 mod controllers;
@@ -11,6 +12,7 @@ mod episode;
 mod metrics;
 mod oracle;
 mod plots;
+mod plots_rear;
 mod predictor;
 mod rear_report;
 mod record;
@@ -70,6 +72,10 @@ pub struct ExperimentsArgs {
     /// Skip the constant-deceleration oracle on the grid.
     #[arg(long)]
     pub no_oracle: bool,
+    /// Trace every episode and plot the first (case, seed) without and with the rear-aware
+    /// mode as `OUT/rear-case.png` / `.svg` (run it with `--case ID --seeds 1`).
+    #[arg(long)]
+    pub rear_plot: bool,
 }
 
 struct Job {
@@ -182,7 +188,8 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
                 let Some(job) = jobs.get(i) else { break };
                 let case = &cases[job.case];
                 // The first seed of the paper scenarios feeds the Fig. 4 plots.
-                let plot = case.group == CaseGroup::Paper && job.seed == case.seeds[0];
+                let plot =
+                    (case.group == CaseGroup::Paper && job.seed == case.seeds[0]) || args.rear_plot;
                 let r = run_episode(
                     case,
                     job.seed,
@@ -271,6 +278,9 @@ pub fn run(args: &ExperimentsArgs) -> Result<()> {
     }
     write_markdown(&args.out.join("results.md"), &records, &oracle, &info)?;
     write_fig4(&args.out, &records)?;
+    if args.rear_plot {
+        plots_rear::write_rear_case(&args.out, &records)?;
+    }
     eprintln!(
         "wrote {} episodes to {} in {:.0} s",
         records.len(),

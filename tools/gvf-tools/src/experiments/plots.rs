@@ -16,9 +16,9 @@ use super::episode::TracePoint;
 use super::record::EpisodeRecord;
 
 const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-const FONT: &str = "sans-serif";
+pub(super) const FONT: &str = "sans-serif";
 
-fn register_font() -> Result<()> {
+pub(super) fn register_font() -> Result<()> {
     static ONCE: Once = Once::new();
     let mut err = None;
     ONCE.call_once(|| match std::fs::read(FONT_PATH) {
