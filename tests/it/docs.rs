@@ -132,6 +132,7 @@ const CHECKS: &[(&str, Check)] = &[
         Check::Args,
     ),
     ("cargo bench -p gvf_core --bench quality", Check::CargoPackages),
+    ("cargo bench -p gvf_core --bench rear_aware", Check::CargoPackages),
     (
         "gvf-tools sim --scenario stop-and-go --seed 1 --duration 65 --out radar.lcmlog",
         Check::Run,
