@@ -16,9 +16,9 @@ use super::episode::TracePoint;
 use super::record::EpisodeRecord;
 
 const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-const FONT: &str = "sans-serif";
+pub(super) const FONT: &str = "sans-serif";
 
-fn register_font() -> Result<()> {
+pub(super) fn register_font() -> Result<()> {
     static ONCE: Once = Once::new();
     let mut err = None;
     ONCE.call_once(|| match std::fs::read(FONT_PATH) {
@@ -36,6 +36,7 @@ fn register_font() -> Result<()> {
 fn color(k: ControllerKind) -> RGBColor {
     match k {
         ControllerKind::RuleTarget => RGBColor(31, 119, 180),
+        ControllerKind::RuleRear => RGBColor(23, 190, 207),
         ControllerKind::RuleSpeed => RGBColor(44, 160, 44),
         ControllerKind::Fuzzy => RGBColor(148, 103, 189),
         ControllerKind::AccCa => RGBColor(214, 39, 40),
