@@ -26,7 +26,7 @@ from gvfsafety import acc_command_t, gvf_quality_t, rear_alert_t, safety_state_t
 GAMMAS = (0.95, 0.975, 0.983)
 KNOWN_STATUS_BITS = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128
 PREDICTIONS_UNRELIABLE = 128
-KNOWN_MODES = (0, 1, 2, 3, 4)
+KNOWN_MODES = (0, 1, 2, 3, 4, 5)
 TICKS_PER_SECOND = 20
 PERIOD_US = 50_000
 
