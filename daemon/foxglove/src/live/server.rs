@@ -574,9 +574,12 @@ impl Server {
                 }
             }
         }
+        // Buffers go back grown to their pool's size here, so that a copy on the tick never
+        // reallocates (the inputs' buffers, sized to their message, join the pools too).
         let mut data = ev.data;
         data.clear();
         if data.capacity() <= SMALL_MAX_BYTES {
+            data.reserve(SMALL_MAX_BYTES);
             let _ = self.small_tx.try_send(data);
         } else if data.capacity() <= LARGE_MAX_CAPACITY {
             let _ = self.large_tx.try_send(data);
