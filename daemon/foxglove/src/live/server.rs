@@ -869,6 +869,40 @@ mod tests {
     }
 
     #[test]
+    fn buffers_come_back_grown_to_their_pool_so_a_copy_never_reallocates() {
+        let options = LiveOptions::new(loopback(), vec!["EGO_STATE".into()]);
+        let (server, mut feed) = LiveServer::start(rig(), options).unwrap();
+        // Inputs handed over as they are (a receive thread's buffers, sized to their message)
+        // take the pool's free places, then copies draw on the pool.
+        for i in 0..(2 * SMALL_POOL) as i64 {
+            feed.send(i, 0, vec![0u8; 40]);
+        }
+        for i in 0..SMALL_POOL as i64 {
+            feed.send_copy(i, 0, &[1u8; 300]);
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while feed.in_flight.load(Ordering::Relaxed) > 0 {
+            assert!(
+                Instant::now() < deadline,
+                "the server thread never took the events"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        let mut n = 0;
+        while let Ok(b) = feed.small.try_recv() {
+            assert!(
+                b.is_empty() && b.capacity() >= SMALL_MAX_BYTES,
+                "{}",
+                b.capacity()
+            );
+            n += 1;
+        }
+        assert!(n > 0);
+        server.finish(Duration::from_secs(1));
+    }
+
+    #[test]
     fn a_client_that_does_not_read_loses_messages_not_the_others() {
         let mut options = LiveOptions::new(loopback(), vec!["SENSOR_POINTS".into()]);
         options.client_backlog_bytes = 256 << 10;
