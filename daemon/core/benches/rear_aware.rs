@@ -9,9 +9,8 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use gvf_core::control::{
-    AlertLevel, RearAware, RearAwareDecision, RearAwareInput, RearAwareOutput, RearAwareParams,
+    AlertLevel, RearAware, RearAwareDecision, RearAwareInput, RearAwareOutput,
 };
-use gvf_core::rss::RssParams;
 
 #[path = "../tests/support/mlp_candidates.rs"]
 mod mlp_candidates;
@@ -20,21 +19,7 @@ const BATCH: usize = 64;
 
 fn main() {
     let mut eval = mlp_candidates::MlpCandidates::shipped();
-    let mut mode = RearAware::new(RearAwareParams {
-        candidates: 21,
-        span_mps: 3.0,
-        rear_tie: 0.02,
-        trigger: AlertLevel::Danger,
-        front_threshold: 0.5,
-        d_min_m: 4.0,
-        rss: RssParams {
-            response_time_s: 0.5,
-            min_brake_mps2: 6.0,
-            ..RssParams::default()
-        },
-        v_target_mps: 30.0,
-    })
-    .expect("valid parameters");
+    let mut mode = RearAware::new(mlp_candidates::params()).expect("valid parameters");
     let mut out = RearAwareOutput::default();
     let inputs: Vec<RearAwareInput> = (0..BATCH)
         .map(|k| RearAwareInput {

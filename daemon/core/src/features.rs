@@ -89,6 +89,16 @@ impl FeatureSchema {
         self.normalise(self.action_index, action_mps)
     }
 
+    /// The rows of a batched query: for each action, `base` (one normalised feature vector)
+    /// with its action column set to that action, one after another in `out` (at least
+    /// `actions_mps.len() * base.len()` long; rows beyond the actions are left alone).
+    pub fn action_rows(&self, base: &[f32], actions_mps: &[f64], out: &mut [f32]) {
+        for (row, &a) in out.chunks_exact_mut(base.len()).zip(actions_mps) {
+            row.copy_from_slice(base);
+            row[self.action_index] = self.normalise_action(a as f32);
+        }
+    }
+
     fn normalise_into(&self, raw: &[f32], out: &mut [f32]) {
         for (i, (o, r)) in out.iter_mut().zip(raw).enumerate() {
             *o = self.normalise(i, *r);
@@ -476,6 +486,27 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn action_rows_repeat_the_base_with_each_action() {
+        let base: Vec<f32> = (0..NF).map(|i| i as f32).collect();
+        let mut out = vec![-1.0; 3 * NF];
+        FRONT_SCHEMA.action_rows(&base, &[10.0, 20.0], &mut out);
+        for (k, a) in [10.0f32, 20.0].into_iter().enumerate() {
+            let row = &out[k * NF..(k + 1) * NF];
+            for (i, (&got, &want)) in row.iter().zip(&base).enumerate() {
+                if i == FRONT_SCHEMA.action_index {
+                    assert_eq!(got, FRONT_SCHEMA.normalise_action(a));
+                } else {
+                    assert_eq!(got, want);
+                }
+            }
+        }
+        assert!(
+            out[2 * NF..].iter().all(|&x| x == -1.0),
+            "rows beyond the actions untouched"
+        );
     }
 
     #[test]

@@ -167,24 +167,10 @@ mod mlp_candidates;
 #[test]
 fn the_rear_aware_mode_does_not_allocate() {
     use gvf_core::control::{
-        AlertLevel, RearAware, RearAwareDecision, RearAwareInput, RearAwareOutput, RearAwareParams,
+        AlertLevel, RearAware, RearAwareDecision, RearAwareInput, RearAwareOutput,
     };
     let mut eval = mlp_candidates::MlpCandidates::shipped();
-    let mut mode = RearAware::new(RearAwareParams {
-        candidates: 21,
-        span_mps: 3.0,
-        rear_tie: 0.02,
-        trigger: AlertLevel::Danger,
-        front_threshold: 0.5,
-        d_min_m: 4.0,
-        rss: RssParams {
-            response_time_s: 0.5,
-            min_brake_mps2: 6.0,
-            ..RssParams::default()
-        },
-        v_target_mps: 30.0,
-    })
-    .unwrap();
+    let mut mode = RearAware::new(mlp_candidates::params()).unwrap();
     let mut out = RearAwareOutput::default();
     let mut step = |k: usize, eval: &mut mlp_candidates::MlpCandidates| {
         for (i, f) in eval.features.front.iter_mut().enumerate() {

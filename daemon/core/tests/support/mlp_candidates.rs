@@ -1,14 +1,33 @@
 //! The rear-aware mode's candidate evaluator on the shipped front and rear models' weights
 //! (`gvf_core::mlp` forward passes, one batch per model), as the daemon's stage builds it: this
-//! tick's feature rows with each candidate in the action column. Shared by the allocation test
-//! and the mode's benchmark.
+//! tick's feature rows with each candidate in the action column, and the mode's parameters
+//! for them. Shared by the allocation test and the mode's benchmark.
 
 use gvf_core::control::rear_aware::MAX_CANDIDATES;
-use gvf_core::control::{CandidateError, CandidateEvaluator};
+use gvf_core::control::{AlertLevel, CandidateError, CandidateEvaluator, RearAwareParams};
 use gvf_core::cumulant::NUM_HORIZONS;
 use gvf_core::features::{Features, NF, NR};
 use gvf_core::mlp::{layers_from_onnx, Mlp};
+use gvf_core::rss::RssParams;
 use gvf_core::{FRONT_SCHEMA, REAR_SCHEMA};
+
+/// The mode's parameters both users run it with: 21 candidates over 3 m/s.
+pub fn params() -> RearAwareParams {
+    RearAwareParams {
+        candidates: 21,
+        span_mps: 3.0,
+        rear_tie: 0.02,
+        trigger: AlertLevel::Danger,
+        front_threshold: 0.5,
+        d_min_m: 4.0,
+        rss: RssParams {
+            response_time_s: 0.5,
+            min_brake_mps2: 6.0,
+            ..RssParams::default()
+        },
+        v_target_mps: 30.0,
+    }
+}
 
 /// Both networks, the tick's features and preallocated rows.
 pub struct MlpCandidates {
@@ -47,14 +66,8 @@ impl CandidateEvaluator for MlpCandidates {
         rear: &mut [f32],
     ) -> Result<(), CandidateError> {
         let n = candidates_mps.len();
-        for (k, &c) in candidates_mps.iter().enumerate() {
-            let row = &mut self.front_rows[k * NF..(k + 1) * NF];
-            row.copy_from_slice(&self.features.front);
-            row[FRONT_SCHEMA.action_index] = FRONT_SCHEMA.normalise_action(c as f32);
-            let row = &mut self.rear_rows[k * NR..(k + 1) * NR];
-            row.copy_from_slice(&self.features.rear);
-            row[REAR_SCHEMA.action_index] = REAR_SCHEMA.normalise_action(c as f32);
-        }
+        FRONT_SCHEMA.action_rows(&self.features.front, candidates_mps, &mut self.front_rows);
+        REAR_SCHEMA.action_rows(&self.features.rear, candidates_mps, &mut self.rear_rows);
         self.front.forward(&self.front_rows, n, &mut self.out);
         for (k, f) in front.iter_mut().enumerate().take(n) {
             *f = self.out[k * NUM_HORIZONS + 2];

@@ -48,14 +48,9 @@ impl CandidateEvaluator for Evaluator<'_> {
     ) -> Result<(), CandidateError> {
         let n = candidates_mps.len().min(MAX_CANDIDATES);
         let r = &mut *self.rows;
-        for (k, &c) in candidates_mps[..n].iter().enumerate() {
-            let row = &mut r.front_rows[k * NF..(k + 1) * NF];
-            row.copy_from_slice(&self.features.front);
-            row[FRONT_SCHEMA.action_index] = FRONT_SCHEMA.normalise_action(c as f32);
-            let row = &mut r.rear_rows[k * NR..(k + 1) * NR];
-            row.copy_from_slice(&self.features.rear);
-            row[REAR_SCHEMA.action_index] = REAR_SCHEMA.normalise_action(c as f32);
-        }
+        let c = &candidates_mps[..n];
+        FRONT_SCHEMA.action_rows(&self.features.front, c, &mut r.front_rows);
+        REAR_SCHEMA.action_rows(&self.features.rear, c, &mut r.rear_rows);
         for (model, rows, h, dst) in [
             (
                 &mut *self.front,

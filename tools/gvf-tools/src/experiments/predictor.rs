@@ -124,14 +124,10 @@ impl BatchedModel {
 
     /// Run `base` with each action written into the action column, one call.
     fn run(&mut self, base: &[f32], actions: &[f64]) -> std::result::Result<&[f32], String> {
-        let f = self.schema.len();
+        let (f, n) = (self.schema.len(), actions.len());
         self.input.clear();
-        for &a in actions {
-            self.input.extend_from_slice(base);
-            let i = self.input.len() - f + self.schema.action_index;
-            self.input[i] = self.schema.normalise_action(a as f32);
-        }
-        let n = actions.len();
+        self.input.resize(n * f, 0.0);
+        self.schema.action_rows(base, actions, &mut self.input);
         if let Some(mlp) = self.native.as_mut() {
             self.output.clear();
             self.output.resize(n * HORIZONS, 0.0);
