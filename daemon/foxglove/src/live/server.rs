@@ -300,9 +300,8 @@ impl Drop for LiveServer {
 }
 
 /// What the SDK context hands the server: channels to advertise and encoded messages.
-#[derive(Default)]
 struct Collector {
-    id: Option<SinkId>,
+    id: SinkId,
     inner: Mutex<Collected>,
 }
 
@@ -314,7 +313,7 @@ struct Collected {
 
 impl Sink for Collector {
     fn id(&self) -> SinkId {
-        self.id.expect("set at creation")
+        self.id
     }
 
     fn log(
@@ -512,7 +511,7 @@ impl Server {
     fn run(&mut self, rig: Rig) {
         let ctx = Context::new();
         let collector = Arc::new(Collector {
-            id: Some(SinkId::next()),
+            id: SinkId::next(),
             inner: Mutex::default(),
         });
         ctx.add_sink(collector.clone());

@@ -84,11 +84,6 @@ impl<S: OutputSink> LiveViewSink<S> {
         let Self { inner, server, .. } = self;
         (inner, server.finish(STOP_TIMEOUT))
     }
-
-    /// The inner sink.
-    pub fn inner_mut(&mut self) -> &mut S {
-        &mut self.inner
-    }
 }
 
 fn source_text(e: &dyn std::error::Error) -> String {
